@@ -88,7 +88,12 @@ def measure(
     cuda: str = "cuda:0",
     big_faces: int = 1_000_000,
     budget: float = 240.0,
+    save: Path | None = None,
 ) -> dict:
+    """Run every measurement; with ``save``, the results so far are rewritten there after each row.
+
+    A device lease can end mid-run, so nothing measured should live only in memory until the end.
+    """
     import warp as wp
 
     from rigwarp.mesh_io import as_mesh
@@ -109,6 +114,12 @@ def measure(
         "skin": [],
         "pipeline": [],
     }
+
+    def report(row: dict) -> None:
+        print(json.dumps(row), flush=True)
+        if save is not None:
+            save.write_text(json.dumps(results, indent=1))
+
     meshes = _meshes(data)
     warm = meshes[-1][1]
     for dev in ("cpu", cuda):  # compile every kernel outside the timings
@@ -167,7 +178,7 @@ def measure(
                 row["error"] = f"{type(exc).__name__}: {exc}"
                 traceback.print_exc()
             results["extract"].append(row)
-            print(json.dumps(row), flush=True)
+            report(row)
 
     # Skin weights on the MakeHuman body with a rigwarp rig of its own skeleton.
     try:
@@ -199,7 +210,7 @@ def measure(
                 "max_weight_diff": float(np.abs(gw - cw).max()),
             }
             results["skin"].append(row)
-            print(json.dumps(row), flush=True)
+            report(row)
     except Exception as exc:
         results["skin"].append({"error": f"{type(exc).__name__}: {exc}"})
         traceback.print_exc()
@@ -220,7 +231,7 @@ def measure(
                 row = {"mesh": "mannequin", "tris": len(mannequin.mesh.faces), "device": dev, "total": t}
                 row.update({f"stage_{k}": v for k, v in result.timings.items()})
                 results["pipeline"].append(row)
-                print(json.dumps(row), flush=True)
+                report(row)
         import trimesh
 
         from rigwarp.mesh_io import load_mesh
@@ -238,7 +249,7 @@ def measure(
         t_res, _ = _best(lambda: _resident(big, 0.0065, cuda, "auto"), repeat)
         row["resident_vox_thin"] = t_res
         results["pipeline"].append(row)
-        print(json.dumps(row), flush=True)
+        report(row)
         # End to end (auto limbs, weights, .usdc write) on the 1M mesh.
         with tempfile.TemporaryDirectory() as tmp:
             try:
@@ -249,7 +260,7 @@ def measure(
             except Exception as exc:
                 row = {"mesh": "armadillo subdivided rig", "error": f"{type(exc).__name__}: {exc}"[:200]}
             results["pipeline"].append(row)
-            print(json.dumps(row), flush=True)
+            report(row)
     except Exception as exc:
         results["pipeline"].append({"error": f"{type(exc).__name__}: {exc}"})
         traceback.print_exc()
@@ -359,7 +370,14 @@ def main() -> int:
         write_section(json.loads(args.from_json.read_text()))
         return 0
     results = measure(
-        args.data, args.repeat, args.sizes, args.cpu_max_voxels, args.cuda_device, args.big_faces, args.budget
+        args.data,
+        args.repeat,
+        args.sizes,
+        args.cpu_max_voxels,
+        args.cuda_device,
+        args.big_faces,
+        args.budget,
+        save=args.json,
     )
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
