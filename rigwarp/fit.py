@@ -54,15 +54,16 @@ def resolve_limb_nodes(geometric: GeometricSkeleton, limbs: Mapping[str, LimbPic
 
     Args:
         geometric: The mesh's geometric skeleton.
-        limbs: For each of :data:`LIMBS`, an end-node id (int) or a point [mesh units] (3 floats),
-            for which the nearest end node is taken.
+        limbs: For each of :data:`LIMBS`, an end-node id (int) or a point [mesh units] (3 floats).
+            Points get distinct end nodes, the assignment of least total distance (each within 10 %
+            of the model size) among the end nodes no id took.
 
     Returns:
         End-node id of each of the five limb tags.
 
     Raises:
         InputError: If a tag is unknown or missing, an id is not an end node, a point is not 3
-            finite numbers or lies far from every end node, or two limbs get the same end node.
+            finite numbers or lies far from every free end node, or two ids name the same end node.
     """
     ends = geometric.end_nodes
     listing = _end_listing(geometric)
@@ -77,32 +78,67 @@ def resolve_limb_nodes(geometric: GeometricSkeleton, limbs: Mapping[str, LimbPic
         )
     size = float(np.ptp(geometric.positions, axis=0).max()) if geometric.node_count else 1.0
     nodes: dict[str, int] = {}
+    points: dict[str, np.ndarray] = {}
     for tag in LIMBS:
         pick = limbs[tag]
         if isinstance(pick, (int, np.integer)) and not isinstance(pick, bool):
             node = int(pick)
             if node not in set(ends.tolist()):
                 raise InputError(f"limb {tag}={node}: node {node} is not an end node; end nodes: {listing}")
+            nodes[tag] = node
         else:
             point = np.asarray(pick, dtype=np.float64) if _is_number_list(pick) else None
             if point is None or point.shape != (3,) or not np.isfinite(point).all():
                 raise InputError(f"limb {tag}={pick!r}: give an end-node id or a point x,y,z")
-            if len(ends) == 0:
-                raise SkeletonError("the geometric skeleton has no end nodes to pick limbs from")
-            distance = np.linalg.norm(geometric.positions[ends] - point, axis=1)
-            node = int(ends[np.argmin(distance)])
-            if distance.min() > _FAR_PICK_RATIO * size:
-                raise InputError(
-                    f"limb {tag}={tuple(point.round(4).tolist())}: the nearest end node ({node}) is "
-                    f"{distance.min():.4g} away ({100 * distance.min() / size:.0f}% of the model size); "
-                    f"pick a point near an end node or give its id; end nodes: {listing}"
-                )
-        nodes[tag] = node
+            points[tag] = point
+    if points:
+        nodes.update(_assign_points(geometric, points, taken=set(nodes.values()), size=size, listing=listing))
+    nodes = {tag: nodes[tag] for tag in LIMBS}
     seen: dict[int, str] = {}
     for tag, node in nodes.items():
         if node in seen:
             raise InputError(f"limbs {seen[node]} and {tag} both got end node {node}: each limb needs its own end node")
         seen[node] = tag
+    return nodes
+
+
+def _assign_points(
+    geometric: GeometricSkeleton, points: Mapping[str, np.ndarray], *, taken: set[int], size: float, listing: str
+) -> dict[str, int]:
+    """Give each point pick its own end node, the assignment of least total distance.
+
+    Nearest-per-point alone hands two touching hands (clasped, or resting on each other) the same
+    end node, although the fused blob's skeleton often has an end for each; the joint assignment
+    keeps them apart. Ids given explicitly are not offered to the points.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    if len(geometric.end_nodes) == 0:
+        raise SkeletonError("the geometric skeleton has no end nodes to pick limbs from")
+    free = np.array([e for e in geometric.end_nodes.tolist() if e not in taken], dtype=np.int64)
+    tags = list(points)
+    if len(free) < len(tags):
+        raise InputError(
+            f"limbs {', '.join(tags)} were given as points but only {len(free)} end node(s) are left for them; "
+            f"end nodes: {listing}"
+        )
+    distance = np.linalg.norm(
+        geometric.positions[free][None, :, :] - np.stack([points[t] for t in tags])[:, None], axis=2
+    )
+    rows, cols = linear_sum_assignment(distance)
+    nodes: dict[str, int] = {}
+    for row, col in zip(rows.tolist(), cols.tolist(), strict=True):
+        tag, d = tags[row], float(distance[row, col])
+        if d > _FAR_PICK_RATIO * size:
+            nearest = int(np.argmin(distance[row]))
+            raise InputError(
+                f"limb {tag}={tuple(points[tag].round(4).tolist())}: the nearest end node still free "
+                f"({int(free[nearest])}) is {distance[row, nearest]:.4g} away "
+                f"({100 * distance[row, nearest] / size:.0f}% of the model size)"
+                + ("" if nearest == col else f" and another limb needs it; the next is {d:.4g} away")
+                + f"; pick a point near an end node or give its id; end nodes: {listing}"
+            )
+        nodes[tag] = int(free[col])
     return nodes
 
 
@@ -389,9 +425,9 @@ def _raise_fused_hip(curves: dict, chains: dict[str, list[int]], rest_positions:
     spine, spine_thickness = curves["spine"]
     spine_length = _polyline_length(spine)
     legs = np.mean([_polyline_length(curves[t][0]) for t in ("left_foot", "right_foot")])
-    upper = spine_length + _polyline_length(curves["head"][0])
+    upper_length = _polyline_length(curves["spine"][0]) + _polyline_length(curves["head"][0])
     ratio = logic_legs / logic_upper if logic_upper > 0 else 0.0
-    shift = fused_legs_shift(spine, spine_thickness, legs, upper, ratio, voxel_size=voxel_size)
+    shift = fused_legs_shift(spine, spine_thickness, legs, upper_length, ratio, voxel_size=voxel_size)
     if not 0.0 < shift < 0.5 * spine_length:
         return
     along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(spine, axis=0), axis=1))])

@@ -180,7 +180,7 @@ FUSED_LEGS_RATIO = 0.85
 PELVIS_RISE = 0.15
 """Smallest rise of the thickness above the hip node, relative to it, that confirms fused thighs."""
 
-PELVIS_DIP = 0.05
+PELVIS_DIP = 0.12
 """Largest fall of the thickness, relative to the node's, allowed before that rise (a waist is no trunk)."""
 
 HIP_DROP = 0.6

@@ -65,8 +65,11 @@ HIP = (0.0, 1.0, 0.0)
 CHEST = (0.0, 1.45, 0.0)
 
 
-def stick_figure(*, split_shoulders: bool = False, fingers: bool = False):
-    """A figure in a non-T pose: right arm bent at the elbow, left leg raised, head tilted."""
+def stick_figure(*, split_shoulders: bool = False, fingers: bool = False, clasped_hands: bool = False):
+    """A figure in a non-T pose: right arm bent at the elbow, left leg raised, head tilted.
+
+    With ``clasped_hands`` the right arm reaches across so that its tip lies 0.09 from the left hand's.
+    """
     branches = {
         "spine": [HIP, CHEST],
         "head": [CHEST, (0.02, 1.6, 0.0), (0.06, 1.8, 0.0)],
@@ -80,6 +83,8 @@ def stick_figure(*, split_shoulders: bool = False, fingers: bool = False):
     else:
         branches["left_arm"] = [CHEST, (0.18, 1.42, 0.0), (0.45, 1.42, 0.0), (0.7, 1.42, 0.0)]
     branches["right_arm"] = [CHEST, (-0.18, 1.42, 0.0), (-0.45, 1.2, 0.0), (-0.3, 1.0, 0.15), (-0.25, 0.95, 0.2)]
+    if clasped_hands:
+        branches["right_arm"] = [CHEST, (-0.18, 1.42, 0.0), (-0.2, 1.2, 0.3), (0.3, 1.25, 0.3), (0.62, 1.38, 0.0)]
     return build_geometric(branches, HIP)
 
 
@@ -232,6 +237,29 @@ def test_resolve_limb_nodes_takes_points_and_ids():
     limbs = _limbs(tips)
     limbs["head"] = tuple(geometric.positions[tips["head"]] + 0.01)
     assert resolve_limb_nodes(geometric, limbs) == _limbs(tips)
+
+
+def test_resolve_limb_nodes_gives_touching_points_their_own_end_nodes():
+    """Two points nearest the same end node (clasped hands) get distinct end nodes, least total distance."""
+    geometric, tips = stick_figure(clasped_hands=True)
+    left, right = geometric.positions[tips["left_arm"]], geometric.positions[tips["right_arm"]]
+    limbs = _limbs(tips)
+    limbs["left_hand"] = tuple(left + 0.3 * (right - left))  # both points are nearest the left hand's end
+    limbs["right_hand"] = tuple(left + 0.1 * (right - left))
+    nodes = resolve_limb_nodes(geometric, limbs)
+    # Least total distance: the point nearer the left end keeps it, the other takes the right end.
+    assert (nodes["right_hand"], nodes["left_hand"]) == (tips["left_arm"], tips["right_arm"])
+
+
+def test_resolve_limb_nodes_points_avoid_ids():
+    """A point does not take an end node already named by id; it takes the nearest still free."""
+    geometric, tips = stick_figure(clasped_hands=True)
+    limbs = _limbs(tips)
+    limbs["right_hand"] = tuple(geometric.positions[tips["left_arm"]])
+    assert resolve_limb_nodes(geometric, limbs)["right_hand"] == tips["right_arm"]
+    limbs["right_hand"] = tuple(geometric.positions[tips["head"]])  # the only free end is 0.7 away
+    with pytest.raises(InputError, match=r"nearest end node still free \(\d+\) is 0.7"):
+        resolve_limb_nodes(geometric, limbs)
 
 
 @pytest.mark.parametrize(

@@ -131,6 +131,20 @@ def test_fused_legs_shift_ignores_a_waist():
     assert fused_legs_shift(spine, thickness, 6.0, 8.0, 1.2, voxel_size=VOXEL) == 0.0
 
 
+def test_fused_legs_shift_accepts_the_dip_below_a_crotch_junction():
+    """Fused thighs split in a junction blob a little thicker than the trunk above it: a 10 % dip
+    before the pelvis's rise still counts (posed MakeHuman bodies show 7-10 %), a 20 % waist not."""
+    step = 0.05
+
+    def shift_for(dip: float) -> float:
+        profile = list(np.linspace(1.0, 1.0 - dip, 8)) + [1.0 - dip] * 6 + list(np.linspace(1.0 - dip, 1.4, 10))
+        spine, thickness = _spine_with_thickness(profile + [1.4] * 40, step=step)
+        return fused_legs_shift(spine, thickness, 6.0, 8.0, 1.2, voxel_size=step)
+
+    assert shift_for(0.10) == pytest.approx((1.2 * 8.0 - 6.0) / 2.2)
+    assert shift_for(0.20) == 0.0
+
+
 def test_hips_below_node_drops_against_the_spine_direction():
     """The hips joint lies HIP_DROP of the node's thickness below it, opposite the spine's direction."""
     spine = _resampled([(0, 0, 0), (0, 0, 10)])
