@@ -22,8 +22,9 @@ __version__ = "0.1.0"
 
 from .auto_limbs import LimbLabelError, LimbProposal, auto_limbs, propose_limbs  # noqa: E402
 from .errors import InputError, RigwarpError, SkeletonError  # noqa: E402
-from .fit import assign_root, fit, resolve_limb_nodes  # noqa: E402
+from .fit import assign_root, fit  # noqa: E402
 from .gltf import write_gltf  # noqa: E402
+from .limb_picks import resolve_limb_nodes  # noqa: E402
 from .limb_tags import LIMBS, LimbJoints, find_limb_joints  # noqa: E402
 from .mesh_io import load_mesh  # noqa: E402
 from .pipeline import RigResult, extract_skeleton, rig, rig_to_usd  # noqa: E402

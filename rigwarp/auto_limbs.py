@@ -55,6 +55,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .errors import InputError, SkeletonError
+from .limb_picks import end_listing, resolve_limb_nodes
 from .limb_tags import LIMBS, find_limb_joints
 from .types import GeometricSkeleton, LogicSkeleton
 
@@ -168,8 +169,9 @@ def propose_limbs(
         geometric: The mesh's geometric skeleton.
         logic: The logic skeleton that will be fitted; its chain proportions (spine, head, arm,
             leg) steer the length terms. ``None`` uses human proportions.
-        fixed: Labels the user already chose, by tag: an end-node id, or a point [mesh units] whose
-            nearest end node is taken. They are kept as given, with confidence 1.
+        fixed: Labels the user already chose, by tag: an end-node id, or a point [mesh units]
+            (resolved by :func:`rigwarp.limb_picks.resolve_limb_nodes`). They are kept as given,
+            with confidence 1.
         limb_joints: Tag -> joint name overrides for finding the logic skeleton's limbs (as for
             :func:`rigwarp.limb_tags.find_limb_joints`). Where its limbs cannot be found by name,
             human proportions are used.
@@ -183,7 +185,7 @@ def propose_limbs(
         SkeletonError: If the skeleton has fewer than five end nodes.
     """
     ends = geometric.end_nodes
-    fixed_nodes = _resolve_fixed(geometric, fixed)
+    fixed_nodes = resolve_limb_nodes(geometric, fixed, partial=True) if fixed else {}
     if len(ends) < len(LIMBS):
         raise SkeletonError(
             f"the geometric skeleton has {len(ends)} end node(s); a body needs at least five (head, two hands, "
@@ -817,47 +819,6 @@ def _flat(v: np.ndarray, up: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
-def _resolve_fixed(geometric: GeometricSkeleton, fixed) -> dict[str, int]:
-    if not fixed:
-        return {}
-    unknown = sorted(set(fixed) - set(LIMBS))
-    if unknown:
-        raise InputError(f"unknown limb name(s) {', '.join(unknown)}; the limbs are {', '.join(LIMBS)}")
-    ends = geometric.end_nodes
-    end_set = set(ends.tolist())
-    out: dict[str, int] = {}
-    for tag in LIMBS:
-        if tag not in fixed:
-            continue
-        pick = fixed[tag]
-        if isinstance(pick, (int, np.integer)) and not isinstance(pick, bool):
-            node = int(pick)
-            if node not in end_set:
-                raise InputError(f"limb {tag}={node}: node {node} is not an end node; end nodes: {_listing(geometric)}")
-        else:
-            try:
-                point = np.asarray(pick, dtype=np.float64)
-            except (TypeError, ValueError):
-                point = None
-            if point is None or point.shape != (3,) or not np.isfinite(point).all():
-                raise InputError(f"limb {tag}={pick!r}: give an end-node id or a point x,y,z")
-            if not len(ends):
-                raise SkeletonError("the geometric skeleton has no end nodes to pick limbs from")
-            node = int(ends[np.argmin(np.linalg.norm(geometric.positions[ends] - point, axis=1))])
-        if node in out.values():
-            other = next(t for t, n in out.items() if n == node)
-            raise InputError(f"limbs {other} and {tag} both got end node {node}: each limb needs its own end node")
-        out[tag] = node
-    return out
-
-
-def _listing(geometric: GeometricSkeleton, limit: int = 30) -> str:
-    ends = geometric.end_nodes
-    parts = [f"{n} at ({', '.join(f'{c:.3g}' for c in geometric.positions[n])})" for n in ends[:limit]]
-    more = len(ends) - limit
-    return "; ".join(parts) + (f"; ... {more} more" if more > 0 else "") if parts else "(none)"
-
-
 def _low_confidence_message(geometric: GeometricSkeleton, proposal: LimbProposal, threshold: float) -> str:
     shown = ", ".join(
         f"{tag}={proposal.labels[tag]} ({proposal.confidence[tag]:.2f}"
@@ -868,7 +829,7 @@ def _low_confidence_message(geometric: GeometricSkeleton, proposal: LimbProposal
     unsure = [tag for tag in LIMBS if proposal.confidence[tag] < threshold]
     return (
         f"automatic limb labels are not confident enough (below {threshold:.2f} for {', '.join(unsure)}; "
-        f"left/right cue: {proposal.front_cue}): proposed {shown}. End nodes: {_listing(geometric)}. "
+        f"left/right cue: {proposal.front_cue}): proposed {shown}. End nodes: {end_listing(geometric, 30)}. "
         f"Check them with `rigwarp inspect MESH` and complete: {format_limbs_line(proposal.labels)} "
         "(fix only the wrong ones, e.g. --limbs head=ID, and the rest is inferred)"
     )
