@@ -514,6 +514,31 @@ def _smooth_chains(positions: np.ndarray, chains: list[np.ndarray], window: int)
     return out
 
 
+def _region_boundary(occupancy, lo, hi, first_center, size, point, reach) -> np.ndarray:
+    """Box-local indices (N, 3) of the voxels on the boundary of solid ∩ ball(point, reach) in box [lo, hi).
+
+    :func:`_extend_ends` maximises a convex score (distance from the anchor plus distance along the
+    limb) over that region. Along any grid line a convex function of a voxel inside the region is
+    at most that of one of its two neighbours, so walking uphill ends on the region's boundary:
+    searching the boundary finds the same maximum while touching far fewer voxels than the
+    whole box (the boxes of thick limbs hold millions of voxels at fine grids).
+    """
+    box = occupancy[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] > 0
+    axes = [(first_center[a] + size * np.arange(hi[a] - lo[a]) - point[a]) ** 2 for a in range(3)]
+    region = box & ((axes[0][:, None, None] + axes[1][None, :, None] + axes[2][None, None, :]) <= reach * reach)
+    p = np.pad(region, 1)
+    interior = (
+        region
+        & p[:-2, 1:-1, 1:-1]
+        & p[2:, 1:-1, 1:-1]
+        & p[1:-1, :-2, 1:-1]
+        & p[1:-1, 2:, 1:-1]
+        & p[1:-1, 1:-1, :-2]
+        & p[1:-1, 1:-1, 2:]
+    )
+    return np.argwhere(region & ~interior)
+
+
 def _extend_ends(
     positions,
     parents,
@@ -570,7 +595,7 @@ def _extend_ends(
         hi = np.minimum(solid.indices((positions[end] + reach)[None])[0] + 1, shape)
         if np.any(hi <= lo):
             continue
-        local = np.argwhere(occupancy[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] > 0) + lo
+        local = _region_boundary(occupancy, lo, hi, solid.centers(lo[None])[0], size, positions[end], reach) + lo
         centers = solid.centers(local)
         offsets = centers - positions[end]
         distance = np.linalg.norm(offsets, axis=1)

@@ -391,3 +391,31 @@ def test_end_extension_reaches_the_surface():
     assert 30.5 <= top <= 32.0  # the blob's surface is at y = 25.5 + 6
     assert np.all(extended.parents[plain.node_count :] < np.arange(plain.node_count, extended.node_count))
     assert len(extended.end_nodes) == len(plain.end_nodes)
+
+
+def test_region_boundary_is_the_solid_ball_boundary():
+    """The end-extension search set: voxels of solid ∩ ball with a face neighbour outside it (brute force)."""
+    from rigwarp.tree import _region_boundary
+
+    rng = np.random.default_rng(3)
+    occupancy = (rng.random((14, 12, 10)) < 0.7).astype(np.uint8)
+    lo, hi = np.array([2, 1, 0]), np.array([13, 12, 9])
+    size, origin = 0.5, np.array([1.0, -2.0, 0.5])
+    point, reach = np.array([4.0, 1.0, 2.5]), 2.2
+    found = {
+        tuple(v) for v in (_region_boundary(occupancy, lo, hi, origin + (lo + 0.5) * size, size, point, reach) + lo)
+    }
+
+    def inside(ijk):
+        ijk = np.asarray(ijk)
+        if np.any(ijk < lo) or np.any(ijk >= hi) or not occupancy[tuple(ijk)]:
+            return False
+        return np.linalg.norm(origin + (ijk + 0.5) * size - point) <= reach
+
+    expected = set()
+    for ijk in np.ndindex(*occupancy.shape):
+        if inside(ijk):
+            steps = [np.eye(3, dtype=int)[a] * s for a in range(3) for s in (-1, 1)]
+            if not all(inside(np.array(ijk) + d) for d in steps):
+                expected.add(ijk)
+    assert found == expected and found
