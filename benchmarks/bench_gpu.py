@@ -344,9 +344,59 @@ def write_section(results: dict) -> None:
             ["mesh", "size %", "CUDA ms", "CPU ms", "same indices", "max weight diff"], skin_rows
         )
     if results["pipeline"]:
-        text += "\n\nWhole pipeline:\n\n```json\n" + json.dumps(results["pipeline"], indent=1) + "\n```"
+        stages = ["voxelize", "thin", "tree", "fit", "skin", "retarget", "write"]
+        pipe_rows = []
+        for r in results["pipeline"]:
+            if "error" in r:
+                pipe_rows.append([r.get("mesh"), "", "", *([""] * len(stages)), "", r["error"][:80]])
+                continue
+            total = r.get("total", r.get("extract_total"))
+            what = "rig_to_usd (auto limbs, .usdc)" if "total" in r else "extract_skeleton only"
+            pipe_rows.append(
+                [
+                    r["mesh"],
+                    r["tris"],
+                    r["device"],
+                    *[1000 * r.get(f"stage_{k}", float("nan")) for k in stages],
+                    1000 * total,
+                    what,
+                ]
+            )
+        text += "\n\nWhole pipeline at 0.65 % (warm, best of the repeats):\n\n" + markdown_table(
+            ["mesh", "tris", "device", *[f"{k} ms" for k in stages], "total ms", "what"], pipe_rows
+        )
+    text += _targets(results)
+    for note in results.get("notes", []):
+        text += f"\n\n{note}"
     update_section("gpu", text)
     print(text)
+
+
+def _targets(results: dict) -> str:
+    """Issue 7's GPU targets against the measured rows (worst mesh per size)."""
+    rows = []
+    for size, limit in ((0.0065, 20.0), (0.0015, 150.0)):
+        times = [
+            1000 * r["cuda_resident_vox_thin"]
+            for r in results["extract"]
+            if "error" not in r and abs(r["size"] - size) < 1e-9
+        ]
+        if times:
+            worst = max(times)
+            rows.append([f"voxelize + thin at {100 * size:g} %, worst mesh", f"< {limit:g} ms", worst, worst < limit])
+    for r in results["pipeline"]:
+        if r.get("mesh") == "mannequin" and r.get("device", "").startswith("cuda") and "total" in r:
+            rows.append(
+                ["whole rig_to_usd, demo mannequin at 0.65 %", "< 150 ms", 1000 * r["total"], r["total"] < 0.15]
+            )
+        if r.get("mesh") == "armadillo subdivided" and "total" in r:
+            label = f"{r['tris'] / 1e6:.2f}M triangles at 0.65 %, end to end"
+            rows.append([label, "< 500 ms", 1000 * r["total"], r["total"] < 0.5])
+    if not rows:
+        return ""
+    from benchmarks.report import markdown_table
+
+    return "\n\nTargets:\n\n" + markdown_table(["target", "asked", "measured ms", "met"], rows)
 
 
 def main() -> int:
