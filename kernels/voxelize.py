@@ -136,6 +136,23 @@ def scatter_crossings_kernel(
 
 
 @wp.kernel
+def signed_volume_kernel(
+    vertices: wp.array[wp.vec3d], faces: wp.array[wp.vec3i], centre: wp.vec3d, volumes: wp.array[wp.float64]
+):
+    """Six times the signed volume of the tetrahedron (centre, triangle) per triangle [mesh units^3].
+
+    Launch with ``dim=len(faces)``; the host sums ``volumes`` (a fixed-order sum, so the total does
+    not depend on thread scheduling).
+    """
+    t = wp.tid()
+    face = faces[t]
+    a = vertices[face[0]] - centre
+    b = vertices[face[1]] - centre
+    c = vertices[face[2]] - centre
+    volumes[t] = wp.dot(a, wp.cross(b, c))
+
+
+@wp.kernel
 def fill_crossings_kernel(crossings: wp.array3d[wp.int32], occupancy: wp.array3d[wp.uint8]):
     """Mark voxels whose centre lies inside at least one shell: running sum of crossings up column (i, j) > 0.
 

@@ -221,18 +221,18 @@ def voxelize_mesh_device(
             "voxelizing with them re-wound consistently (outward)",
             stacklevel=_warning_level,
         )
-    if _signed_volume(vertices, faces) < 0:
-        warnings.warn(
-            f"{mesh.name}: the mesh's signed volume is negative (faces wound clockwise seen from outside); "
-            "voxelizing it with the winding flipped",
-            stacklevel=_warning_level,
-        )
-        faces = faces[:, [0, 2, 1]]
-
     nx, ny, nz = shape
     with wp.ScopedDevice(device):
         wp_vertices = wp.array(vertices, dtype=wp.vec3d, device=device)
         wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
+        if _signed_volume(wp_vertices, wp_faces, vertices.mean(axis=0), device) < 0:
+            warnings.warn(
+                f"{mesh.name}: the mesh's signed volume is negative (faces wound clockwise seen from outside); "
+                "voxelizing it with the winding flipped",
+                stacklevel=_warning_level,
+            )
+            faces = faces[:, [0, 2, 1]]
+            wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
         crossings = wp.zeros(shape, dtype=wp.int32, device=device)
         touches = wp.zeros(shape if test is InsideTest.WINDING else (1, 1, 1), dtype=wp.int32, device=device)
         occupancy = wp.empty(shape, dtype=wp.uint8, device=device)
@@ -275,11 +275,20 @@ def _check_positive(name: str, value: float) -> None:
         raise InputError(f"{name} must be a finite positive number, got {value!r}")
 
 
-def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Signed volume [mesh units^3]: positive for counter-clockwise-outside winding."""
-    centre = vertices.mean(axis=0)
-    a, b, c = (vertices[faces[:, n]] - centre for n in range(3))
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, device) -> float:
+    """Signed volume [mesh units^3] of the mesh on ``device``: positive for counter-clockwise-outside winding.
+
+    Per-triangle terms come from a kernel (on the host, numpy's gathers and cross products over a
+    million triangles took half a second); their sum is taken in numpy, in a fixed order.
+    """
+    volumes = wp.empty(faces.shape[0], dtype=wp.float64, device=device)
+    wp.launch(
+        _kernels.signed_volume_kernel,
+        dim=faces.shape[0],
+        inputs=[vertices, faces, wp.vec3d(*centre)],
+        outputs=[volumes],
+    )
+    return float(volumes.numpy().sum() / 6.0)
 
 
 def _used_bounds(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
