@@ -1,6 +1,7 @@
 """GPU benchmark: per-stage times on CUDA beside the CPU, and CPU == CUDA checks, in one run.
 
-Run on a machine with a CUDA device (the device tool's H100):
+Run on a machine with a CUDA device (the device tool's H100; ``benchmarks/device_run.sh`` is the
+whole run there, install included):
 
     python benchmarks/bench_gpu.py --data DATA_DIR --json results.json
 
