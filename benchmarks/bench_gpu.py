@@ -116,7 +116,8 @@ def measure(
         "pipeline": [],
     }
 
-    def report(row: dict) -> None:
+    def report(section: str, row: dict) -> None:
+        results[section].append(row)
         print(json.dumps(row), flush=True)
         if save is not None:
             save.write_text(json.dumps(results, indent=1))
@@ -131,7 +132,7 @@ def measure(
             row = {"mesh": name, "tris": len(mesh.faces), "size": size}
             if time.perf_counter() - began > budget:
                 row["error"] = f"skipped: the extract table's budget of {budget:.0f} s is spent"
-                results["extract"].append(row)
+                report("extract", row)
                 continue
             try:
                 with warnings.catch_warnings():
@@ -178,8 +179,7 @@ def measure(
             except Exception as exc:
                 row["error"] = f"{type(exc).__name__}: {exc}"
                 traceback.print_exc()
-            results["extract"].append(row)
-            report(row)
+            report("extract", row)
 
     # Skin weights on the MakeHuman body with a rigwarp rig of its own skeleton.
     try:
@@ -210,8 +210,7 @@ def measure(
                 "same_indices": bool(np.array_equal(gi, ci)),
                 "max_weight_diff": float(np.abs(gw - cw).max()),
             }
-            results["skin"].append(row)
-            report(row)
+            report("skin", row)
     except Exception as exc:
         results["skin"].append({"error": f"{type(exc).__name__}: {exc}"})
         traceback.print_exc()
@@ -231,8 +230,7 @@ def measure(
                 )
                 row = {"mesh": "mannequin", "tris": len(mannequin.mesh.faces), "device": dev, "total": t}
                 row.update({f"stage_{k}": v for k, v in result.timings.items()})
-                results["pipeline"].append(row)
-                report(row)
+                report("pipeline", row)
         import trimesh
 
         from rigwarp.mesh_io import load_mesh
@@ -249,8 +247,7 @@ def measure(
         row.update({f"stage_{k}": v for k, v in skeleton.timings.items()})
         t_res, _ = _best(lambda: _resident(big, 0.0065, cuda, "auto"), repeat)
         row["resident_vox_thin"] = t_res
-        results["pipeline"].append(row)
-        report(row)
+        report("pipeline", row)
         # End to end (auto limbs, weights, .usdc write) on the 1M mesh.
         with tempfile.TemporaryDirectory() as tmp:
             try:
@@ -260,8 +257,7 @@ def measure(
                 row.update({f"stage_{k}": v for k, v in result.timings.items()})
             except Exception as exc:
                 row = {"mesh": "armadillo subdivided rig", "error": f"{type(exc).__name__}: {exc}"[:200]}
-            results["pipeline"].append(row)
-            report(row)
+            report("pipeline", row)
     except Exception as exc:
         results["pipeline"].append({"error": f"{type(exc).__name__}: {exc}"})
         traceback.print_exc()

@@ -304,10 +304,7 @@ def _raise_fused_chest(curves: dict, chains: dict[str, list[int]], rest_position
     shift = (ratio * head_length - spine_length) / (1.0 + ratio)
     if not 0.0 < shift < 0.5 * head_length:
         return
-    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(head, axis=0), axis=1))])
-    cut = int(np.searchsorted(along, shift))
-    point = np.array([np.interp(shift, along, head[:, a]) for a in range(3)])
-    point_thickness = float(np.interp(shift, along, head_thickness))
+    cut, point, point_thickness = _point_at_length(head, head_thickness, shift)
     trunk = np.vstack([head[1:cut], point[None]])
     trunk_thickness = np.concatenate([head_thickness[1:cut], [point_thickness]])
     curves["spine"] = (np.vstack([spine, trunk]), np.concatenate([spine_thickness, trunk_thickness]))
@@ -328,15 +325,12 @@ def _raise_fused_hip(curves: dict, chains: dict[str, list[int]], rest_positions:
     spine, spine_thickness = curves["spine"]
     spine_length = _polyline_length(spine)
     legs = np.mean([_polyline_length(curves[t][0]) for t in ("left_foot", "right_foot")])
-    upper_length = _polyline_length(curves["spine"][0]) + _polyline_length(curves["head"][0])
+    upper = spine_length + _polyline_length(curves["head"][0])
     ratio = logic_legs / logic_upper if logic_upper > 0 else 0.0
-    shift = fused_legs_shift(spine, spine_thickness, legs, upper_length, ratio, voxel_size=voxel_size)
+    shift = fused_legs_shift(spine, spine_thickness, legs, upper, ratio, voxel_size=voxel_size)
     if not 0.0 < shift < 0.5 * spine_length:
         return
-    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(spine, axis=0), axis=1))])
-    cut = int(np.searchsorted(along, shift))
-    point = np.array([np.interp(shift, along, spine[:, a]) for a in range(3)])
-    point_thickness = float(np.interp(shift, along, spine_thickness))
+    cut, point, point_thickness = _point_at_length(spine, spine_thickness, shift)
     trunk = np.vstack([spine[:cut], point[None]])[::-1]
     trunk_thickness = np.concatenate([spine_thickness[:cut], [point_thickness]])[::-1]
     curves["spine"] = (
@@ -346,6 +340,17 @@ def _raise_fused_hip(curves: dict, chains: dict[str, list[int]], rest_positions:
     for tag in ("left_foot", "right_foot"):
         leg, leg_thickness = curves[tag]
         curves[tag] = (np.vstack([trunk[:-1], leg]), np.concatenate([trunk_thickness[:-1], leg_thickness]))
+
+
+def _point_at_length(polyline: np.ndarray, thickness: np.ndarray, length: float) -> tuple[int, np.ndarray, float]:
+    """Where arc length ``length`` [mesh units] falls on ``polyline`` (n, 3) with per-node ``thickness`` (n,).
+
+    Returns the index of the first node at or past it, the interpolated point (3,) and its thickness.
+    """
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(polyline, axis=0), axis=1))])
+    cut = int(np.searchsorted(along, length))
+    point = np.array([np.interp(length, along, polyline[:, a]) for a in range(3)])
+    return cut, point, float(np.interp(length, along, thickness))
 
 
 def _orient(

@@ -46,7 +46,6 @@ def resolve_limb_nodes(
             the same end node.
         SkeletonError: If a point is given and the skeleton has no end nodes.
     """
-    ends = geometric.end_nodes
     listing = end_listing(geometric)
     unknown = sorted(set(limbs) - set(LIMBS))
     if unknown:
@@ -60,11 +59,12 @@ def resolve_limb_nodes(
     size = float(np.ptp(geometric.positions, axis=0).max()) if geometric.node_count else 1.0
     nodes: dict[str, int] = {}
     points: dict[str, np.ndarray] = {}
+    end_set = set(geometric.end_nodes.tolist())
     for tag in (t for t in LIMBS if t in limbs):
         pick = limbs[tag]
         if isinstance(pick, (int, np.integer)) and not isinstance(pick, bool):
             node = int(pick)
-            if node not in set(ends.tolist()):
+            if node not in end_set:
                 raise InputError(f"limb {tag}={node}: node {node} is not an end node; end nodes: {listing}")
             nodes[tag] = node
         else:

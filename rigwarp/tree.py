@@ -520,8 +520,11 @@ def _region_boundary(occupancy, lo, hi, first_center, size, point, reach) -> np.
     :func:`_extend_ends` maximises a convex score (distance from the anchor plus distance along the
     limb) over that region. Along any grid line a convex function of a voxel inside the region is
     at most that of one of its two neighbours, so walking uphill ends on the region's boundary:
-    searching the boundary finds the same maximum while touching far fewer voxels than the
-    whole box (the boxes of thick limbs hold millions of voxels at fine grids).
+    the boundary holds the region's maximum while far fewer voxels than the whole box (the boxes
+    of thick limbs hold millions of voxels at fine grids). The extension's other filters (in front
+    of the end, farther from the anchor) then act on the boundary only, so where they reject the
+    maximum the runner-up may differ from a search of the whole region (the posed benchmark's
+    joint errors did not move by more than 0.03 % of height).
     """
     box = occupancy[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] > 0
     axes = [(first_center[a] + size * np.arange(hi[a] - lo[a]) - point[a]) ** 2 for a in range(3)]
@@ -602,7 +605,7 @@ def _extend_ends(
         from_anchor = np.linalg.norm(centers - positions[anchor], axis=1)
         here = float(np.linalg.norm(positions[end] - positions[anchor]))
         along = offsets @ direction
-        keep = (distance <= reach) & (along >= min_cos * distance) & (distance > 0.5 * size) & (from_anchor > here)
+        keep = (along >= min_cos * distance) & (distance > 0.5 * size) & (from_anchor > here)
         score = anchor_weight * from_anchor + along_weight * along
         if not keep.any():
             continue

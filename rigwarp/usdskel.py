@@ -207,16 +207,24 @@ def _save_atomically(stage: Usd.Stage, path: Path) -> Path:
     return replace_atomically(path, export)
 
 
-def _set_stage_metadata(
-    stage: Usd.Stage, root: Usd.Prim, up_axis: str, meters_per_unit: float, metadata: Mapping | None
-) -> None:
+def _new_stage(
+    mesh: Mesh, schema, up_axis: str | None, meters_per_unit: float | None, metadata: Mapping | None
+) -> tuple[Usd.Stage, Usd.Prim]:
+    """An in-memory stage whose default prim (``schema``, named after the mesh) carries the stage metadata.
+
+    ``up_axis`` / ``meters_per_unit`` of ``None`` take the mesh's (1.0 where it has no scale).
+    """
+    stage = Usd.Stage.CreateInMemory()
+    root = schema.Define(stage, Sdf.Path.absoluteRootPath.AppendChild(_prim_name(mesh.name))).GetPrim()
     stage.SetDefaultPrim(root)
-    UsdGeom.SetStageUpAxis(stage, _up_axis_token(up_axis))
+    UsdGeom.SetStageUpAxis(stage, _up_axis_token(mesh.up_axis if up_axis is None else up_axis))
+    meters_per_unit = (mesh.meters_per_unit or 1.0) if meters_per_unit is None else meters_per_unit
     if not (np.isfinite(meters_per_unit) and meters_per_unit > 0):
         raise InputError(f"meters_per_unit must be positive, got {meters_per_unit}")
     UsdGeom.SetStageMetersPerUnit(stage, float(meters_per_unit))
     if metadata:
         stage.GetRootLayer().customLayerData = _vt_value(metadata)
+    return stage, root
 
 
 def write_usd(
@@ -280,16 +288,8 @@ def write_usd(
     if animation is not None:
         check_animation(animation, joint_count)
 
-    stage = Usd.Stage.CreateInMemory()
-    root_path = Sdf.Path.absoluteRootPath.AppendChild(_prim_name(mesh.name))
-    skel_root = UsdSkel.Root.Define(stage, root_path)
-    _set_stage_metadata(
-        stage,
-        skel_root.GetPrim(),
-        mesh.up_axis if up_axis is None else up_axis,
-        (mesh.meters_per_unit or 1.0) if meters_per_unit is None else meters_per_unit,
-        metadata,
-    )
+    stage, root = _new_stage(mesh, UsdSkel.Root, up_axis, meters_per_unit, metadata)
+    root_path = root.GetPath()
 
     skeleton = UsdSkel.Skeleton.Define(stage, root_path.AppendChild("Skeleton"))
     skeleton.CreateJointsAttr(Vt.TokenArray(tokens))
@@ -510,16 +510,8 @@ def write_inspect_stage(
     """
     target = check_output_path(path, USD_SUFFIXES, "USD")
     vertices, faces = check_mesh(mesh)
-    stage = Usd.Stage.CreateInMemory()
-    root_path = Sdf.Path.absoluteRootPath.AppendChild(_prim_name(mesh.name))
-    root = UsdGeom.Xform.Define(stage, root_path)
-    _set_stage_metadata(
-        stage,
-        root.GetPrim(),
-        mesh.up_axis if up_axis is None else up_axis,
-        (mesh.meters_per_unit or 1.0) if meters_per_unit is None else meters_per_unit,
-        None,
-    )
+    stage, root = _new_stage(mesh, UsdGeom.Xform, up_axis, meters_per_unit, None)
+    root_path = root.GetPath()
     usd_mesh = _define_mesh(stage, str(root_path.AppendChild("Mesh")), vertices, faces)
     _set_color(usd_mesh, _MESH_COLOR, _INSPECT_MESH_OPACITY)
     add_skeleton_debug_prims(stage, str(root_path.AppendChild("Skeleton")), skeleton, labels=labels)
