@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -114,6 +115,7 @@ def measure(
         "extract": [],
         "skin": [],
         "pipeline": [],
+        "usd_save": [],
     }
 
     def report(section: str, row: dict) -> None:
@@ -258,10 +260,50 @@ def measure(
             except Exception as exc:
                 row = {"mesh": "armadillo subdivided rig", "error": f"{type(exc).__name__}: {exc}"[:200]}
             report("pipeline", row)
+            # The same mesh with its vertices numbered in order of first use: USD's crate writer encodes
+            # faceVertexIndices through a hash of index deltas that degrades on the subdivided order.
+            renumbered = first_use_order(big)
+            try:
+                rig_to_usd(renumbered, DEMO_BVH_PATH, f"{tmp}/first_use.usdc", device=cuda)
+                t, result = _best(
+                    lambda: rig_to_usd(renumbered, DEMO_BVH_PATH, f"{tmp}/first_use.usdc", device=cuda), repeat
+                )
+                row = {"mesh": "armadillo subdivided, vertices by first use", "tris": len(big.faces), "device": cuda}
+                row.update({"total": t, **{f"stage_{k}": v for k, v in result.timings.items()}})
+            except Exception as exc:
+                row = {"mesh": "armadillo first-use rig", "error": f"{type(exc).__name__}: {exc}"[:200]}
+            report("pipeline", row)
+            report("usd_save", {"order": "as subdivided", **usd_index_save_seconds(big.faces, f"{tmp}/i.usdc")})
+            report("usd_save", {"order": "first use", **usd_index_save_seconds(renumbered.faces, f"{tmp}/j.usdc")})
     except Exception as exc:
         results["pipeline"].append({"error": f"{type(exc).__name__}: {exc}"})
         traceback.print_exc()
     return results
+
+
+def first_use_order(mesh):
+    """The same mesh with vertex ids renumbered in the order triangles first use them (faces keep their order)."""
+    from rigwarp.mesh_io import as_mesh
+
+    flat = np.asarray(mesh.faces).reshape(-1)
+    _, first = np.unique(flat, return_index=True)
+    used = np.unique(flat)[np.argsort(first)]  # old ids, first used first
+    new_id = np.full(len(mesh.vertices), -1, dtype=np.int64)
+    new_id[used] = np.arange(len(used))
+    return as_mesh(mesh.vertices[used], new_id[mesh.faces], name=f"{mesh.name}_first_use")
+
+
+def usd_index_save_seconds(faces: np.ndarray, path: str) -> dict:
+    """Seconds USD's crate writer takes to save ``faces`` (F, 3) as one int array, and the file size [bytes]."""
+    from pxr import Sdf, Usd, Vt
+
+    stage = Usd.Stage.CreateNew(path)
+    prim = stage.DefinePrim("/Mesh")
+    values = Vt.IntArray.FromNumpy(np.ascontiguousarray(np.asarray(faces).reshape(-1), dtype=np.int32))
+    prim.CreateAttribute("faceVertexIndices", Sdf.ValueTypeNames.IntArray).Set(values)
+    start = time.perf_counter()
+    stage.GetRootLayer().Save()
+    return {"save_s": time.perf_counter() - start, "bytes": os.path.getsize(path), "indices": int(np.size(faces))}
 
 
 def _same(r: dict) -> str:
@@ -362,6 +404,16 @@ def write_section(results: dict) -> None:
         text += "\n\nWhole pipeline at 0.65 % (warm, best of the repeats):\n\n" + markdown_table(
             ["mesh", "tris", "device", *[f"{k} ms" for k in stages], "total ms", "what"], pipe_rows
         )
+    if results.get("usd_save"):
+        save_rows = [
+            [r["order"], r["indices"], 1000 * r["save_s"], r["bytes"] / 1e6]
+            for r in results["usd_save"]
+            if "error" not in r
+        ]
+        text += (
+            "\n\nUSD crate save of the subdivided mesh's faceVertexIndices alone (`Usd.Stage.Save`, one int array):\n\n"
+        )
+        text += markdown_table(["vertex order", "indices", "save ms", "file MB"], save_rows)
     text += _targets(results)
     for note in results.get("notes", []):
         text += f"\n\n{note}"
@@ -386,8 +438,10 @@ def _targets(results: dict) -> str:
             rows.append(
                 ["whole rig_to_usd, demo mannequin at 0.65 %", "< 150 ms", 1000 * r["total"], r["total"] < 0.15]
             )
-        if r.get("mesh") == "armadillo subdivided" and "total" in r:
+        if r.get("mesh", "").startswith("armadillo subdivided") and "total" in r:
             label = f"{r['tris'] / 1e6:.2f}M triangles at 0.65 %, end to end"
+            if "first use" in r["mesh"]:
+                label += " (vertices numbered by first use)"
             rows.append([label, "< 500 ms", 1000 * r["total"], r["total"] < 0.5])
     if not rows:
         return ""

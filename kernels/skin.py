@@ -34,6 +34,7 @@ _STEP_1 = wp.constant(STEP_LENGTHS[0])
 _STEP_2 = wp.constant(STEP_LENGTHS[1])
 _STEP_3 = wp.constant(STEP_LENGTHS[2])
 _INFINITY = wp.constant(DISTANCE_INFINITY)
+_SCALE = wp.constant(DISTANCE_SCALE)
 
 
 @wp.func
@@ -58,7 +59,7 @@ def step_length(axes_changed: int) -> int:
 
 @wp.kernel
 def nearest_solid_voxel_kernel(
-    points: wp.array[wp.vec3],
+    points: wp.array[wp.vec3d],
     voxel_index: wp.array3d[wp.int32],
     max_radius: int,
     nearest: wp.array[wp.int32],
@@ -246,3 +247,70 @@ def seed_distances_kernel(
     pair = pairs[tid]
     distance[pair] = values[tid]
     stamp[pair] = 1
+
+
+@wp.kernel
+def blend_weights_kernel(
+    points: wp.array[wp.vec3d],
+    vertex_voxel: wp.array[wp.int32],
+    solid_ijk: wp.array[wp.vec3i],
+    bones: wp.array2d[wp.int32],
+    bone_distance: wp.array2d[wp.int32],
+    bone_joint: wp.array[wp.int32],
+    width: wp.float64,
+    max_offset: wp.float64,
+    joint_count: int,
+    indices: wp.array2d[wp.int32],
+    weights: wp.array2d[wp.float32],
+):
+    """Weights and joint indices of one vertex from its nearest bones (:func:`select_nearest_bones_kernel`).
+
+    A bone's total distance is its geodesic distance from the vertex's voxel plus the vertex's
+    offset from that voxel's centre (capped at ``max_offset``) [voxels]; it weighs
+    ``exp(-(total - nearest total) / width)``, normalised in float64, rounded to float32 and
+    normalised again so the float32 row sums to 1. Unreached slots take the lowest joints not yet
+    in the row (joint 0 where none is left) with weight 0. Launch with ``dim=len(points)``;
+    ``points`` are in grid coordinates [voxel edges from the grid origin].
+    """
+    v = wp.tid()
+    slots = bones.shape[1]
+    ijk = solid_ijk[wp.max(vertex_voxel[v], 0)]
+    centre = wp.vec3d(
+        wp.float64(ijk[0]) + wp.float64(0.5), wp.float64(ijk[1]) + wp.float64(0.5), wp.float64(ijk[2]) + wp.float64(0.5)
+    )
+    offset = wp.min(wp.length(points[v] - centre), max_offset)
+    scale = wp.float64(_SCALE)
+    nearest = wp.float64(bone_distance[v, 0]) / scale + offset
+    raw_sum = wp.float64(0.0)
+    for s in range(slots):
+        if bones[v, s] >= 0:
+            raw_sum += wp.exp(-(wp.float64(bone_distance[v, s]) / scale + offset - nearest) / width)
+    raw_sum = wp.max(raw_sum, wp.float64(2.2250738585072014e-308))  # float64's smallest normal
+    sum32 = wp.float32(0.0)
+    for s in range(slots):
+        if bones[v, s] >= 0:
+            raw = wp.exp(-(wp.float64(bone_distance[v, s]) / scale + offset - nearest) / width)
+            sum32 += wp.float32(raw / raw_sum)
+    next_joint = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
+    for s in range(slots):
+        b = bones[v, s]
+        weight = wp.float32(0.0)
+        if b >= 0:
+            indices[v, s] = bone_joint[b]
+            raw = wp.exp(-(wp.float64(bone_distance[v, s]) / scale + offset - nearest) / width)
+            weight = wp.float32(raw / raw_sum)
+            if sum32 > wp.float32(0.0):
+                weight = weight / sum32
+        else:
+            found = int(-1)  # noqa: RUF046
+            while next_joint < joint_count and found < 0:
+                taken = int(0)  # noqa: RUF046
+                for t in range(slots):
+                    if bones[v, t] >= 0:
+                        if bone_joint[bones[v, t]] == next_joint:
+                            taken = 1
+                if taken == 0:
+                    found = next_joint
+                next_joint += 1
+            indices[v, s] = wp.max(found, 0)
+        weights[v, s] = weight

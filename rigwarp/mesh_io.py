@@ -169,7 +169,7 @@ class MeshTopology:
         return self.inconsistent_edge_count == 0
 
 
-def mesh_topology(faces: np.ndarray, vertices: np.ndarray | None = None) -> MeshTopology:
+def mesh_topology(faces: np.ndarray, vertices: np.ndarray | None = None, *, device=None) -> MeshTopology:
     """Boundary-edge count and winding consistency of a triangle mesh, O(F log F).
 
     With ``vertices``, vertices at the same position are welded first (so UV seams of glTF and
@@ -180,11 +180,14 @@ def mesh_topology(faces: np.ndarray, vertices: np.ndarray | None = None) -> Mesh
     Args:
         faces: Shape (F, 3), int.
         vertices [mesh units]: Shape (V, 3), or ``None`` to count the edges as indexed.
+        device: Warp device for the first edge sort; a CUDA device sorts there (numpy's sort takes
+            about 0.5 s of host time per million triangles), ``None`` or a CPU device sorts in numpy.
+            The weld, where one is needed, is always on the host. Counts do not depend on the device.
     """
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0:
         return MeshTopology(0, 0)
-    boundary, inconsistent = _edge_counts(faces)
+    boundary, inconsistent = _edge_counts(faces, device)
     if vertices is None or (boundary == 0 and inconsistent == 0):
         return MeshTopology(boundary, inconsistent)
     weld = weld_vertices(vertices)
@@ -192,8 +195,13 @@ def mesh_topology(faces: np.ndarray, vertices: np.ndarray | None = None) -> Mesh
     return MeshTopology(boundary, inconsistent, weld)
 
 
-def _edge_counts(faces: np.ndarray) -> tuple[int, int]:
+def _edge_counts(faces: np.ndarray, device=None) -> tuple[int, int]:
     """(boundary edges, same-way manifold edges) of ``faces`` (F, 3) int64 as indexed."""
+    if device is not None:
+        import warp as wp
+
+        if wp.get_device(device).is_cuda and int(faces.max()) < 2**30:  # keys below 2**61
+            return _edge_counts_warp(faces, wp.get_device(device))
     start = faces.reshape(-1)
     end = faces[:, [1, 2, 0]].reshape(-1)
     keep = start != end
@@ -212,6 +220,30 @@ def _edge_counts(faces: np.ndarray) -> tuple[int, int]:
     boundary = int(np.count_nonzero(counts == 1))
     inconsistent = int(np.count_nonzero((counts == 2) & (forward != 1)))
     return boundary, inconsistent
+
+
+def _edge_counts_warp(faces: np.ndarray, device) -> tuple[int, int]:
+    """:func:`_edge_counts` with the keys built, sorted and counted by Warp kernels on ``device``."""
+    import warp as wp
+
+    from .kernels import topology as _kernels
+
+    count = 3 * len(faces)
+    with wp.ScopedDevice(device):
+        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i)
+        keys = wp.empty(2 * count, dtype=wp.int64)  # radix_sort_pairs needs twice the room
+        values = wp.zeros(2 * count, dtype=wp.int32)
+        wp.launch(
+            _kernels.half_edge_keys_kernel,
+            dim=len(faces),
+            inputs=[wp_faces, wp.int64(int(faces.max()) + 1)],
+            outputs=[keys],
+        )
+        wp.utils.radix_sort_pairs(keys, values, count)
+        counts = wp.zeros(2, dtype=wp.int32)
+        wp.launch(_kernels.count_edge_groups_kernel, dim=count, inputs=[keys, count], outputs=[counts])
+        boundary, inconsistent = counts.numpy().tolist()
+    return int(boundary), int(inconsistent)
 
 
 def boundary_edge_count(faces: np.ndarray, vertices: np.ndarray | None = None) -> int:

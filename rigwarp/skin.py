@@ -177,31 +177,39 @@ def skin_weights(
         seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, influences, device
     )
 
-    grid_vertices = (vertices - origin) / voxel_size
-    vertex_voxel = _nearest_solid_voxels(grid_vertices, voxel_index_wp, max_radius, device)
-    bones_wp = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
-    bone_distance_wp = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
+    grid_vertices = wp.array((vertices - origin) / voxel_size, dtype=wp.vec3d, device=device)
+    vertex_voxel = _nearest_solid_voxels_wp(grid_vertices, voxel_index_wp, max_radius, device)
+    bones = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
+    bone_distance = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
     wp.launch(
         _kernels.select_nearest_bones_kernel,
         dim=vertex_count,
-        inputs=[wp.array(vertex_voxel, dtype=wp.int32, device=device), distance, bone_count, influences],
-        outputs=[bones_wp, bone_distance_wp],
+        inputs=[vertex_voxel, distance, bone_count, influences],
+        outputs=[bones, bone_distance],
         device=device,
     )
-    bones = bones_wp.numpy()
-    geodesic = bone_distance_wp.numpy()
-
-    reached = bones >= 0
-    offset = np.linalg.norm(grid_vertices - (solid_ijk[np.maximum(vertex_voxel, 0)] + 0.5), axis=1)
-    offset = np.minimum(offset, _MAX_OFFSET_VOXELS)
-    total = np.where(reached, geodesic / _kernels.DISTANCE_SCALE + offset[:, None], 1.0)
+    indices_wp = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
+    weights_wp = wp.empty((vertex_count, influences), dtype=wp.float32, device=device)
     width = falloff * _extent(mesh, vertices) / voxel_size  # [voxels]
-    raw = np.where(reached, np.exp(-(total - total[:, :1]) / width), 0.0)
-
-    indices = np.where(reached, bone_joint[np.maximum(bones, 0)], -1)
-    weights = raw / np.maximum(raw.sum(axis=1, keepdims=True), np.finfo(np.float64).tiny)
-    indices, weights = _finish_rows(indices, weights, rig.joint_count)
-
+    wp.launch(
+        _kernels.blend_weights_kernel,
+        dim=vertex_count,
+        inputs=[
+            grid_vertices,
+            vertex_voxel,
+            solid_ijk_wp,
+            bones,
+            bone_distance,
+            wp.array(bone_joint.astype(np.int32), dtype=wp.int32, device=device),
+            wp.float64(width),
+            wp.float64(_MAX_OFFSET_VOXELS),
+            int(rig.joint_count),
+        ],
+        outputs=[indices_wp, weights_wp],
+        device=device,
+    )
+    indices, weights = indices_wp.numpy(), weights_wp.numpy()
+    reached = bones.numpy()[:, :1] >= 0
     lost = ~reached[:, 0]
     if lost.any():
         fallback_indices, fallback_weights = _ranked_euclidean(vertices[lost], rig, influences, power=None)
@@ -360,15 +368,21 @@ def _nearest_solid_voxels(points: np.ndarray, voxel_index_wp: wp.array, max_radi
     """Solid-voxel id nearest to each point (P, 3) in grid coordinates; int32 (P,), -1 if none."""
     if len(points) == 0:
         return np.zeros(0, dtype=np.int32)
+    points_wp = wp.array(np.asarray(points, dtype=np.float64), dtype=wp.vec3d, device=device)
+    return _nearest_solid_voxels_wp(points_wp, voxel_index_wp, max_radius, device).numpy()
+
+
+def _nearest_solid_voxels_wp(points: wp.array, voxel_index_wp: wp.array, max_radius: int, device) -> wp.array:
+    """:func:`_nearest_solid_voxels` of device points (P,) vec3d, left on the device."""
     nearest = wp.empty(len(points), dtype=wp.int32, device=device)
     wp.launch(
         _kernels.nearest_solid_voxel_kernel,
         dim=len(points),
-        inputs=[wp.array(points.astype(np.float32), dtype=wp.vec3, device=device), voxel_index_wp, max_radius],
+        inputs=[points, voxel_index_wp, max_radius],
         outputs=[nearest],
         device=device,
     )
-    return nearest.numpy()
+    return nearest
 
 
 def _rasterize_bones(
@@ -498,15 +512,17 @@ def _finish_rows(indices: np.ndarray, weights: np.ndarray, joint_count: int) -> 
     weights = np.where(indices >= 0, weights, 0.0)
     missing = (indices < 0).any(axis=1)
     if missing.any():
-        rows, inverse = np.unique(indices[missing], axis=0, return_inverse=True)
-        filled = rows.copy()
-        for r, row in enumerate(rows):  # unique rows only: few
-            used = set(row.tolist())
-            unused = [j for j in range(joint_count) if j not in used]
-            holes = np.flatnonzero(row < 0)
-            pad = (unused + [0] * len(holes))[: len(holes)]
-            filled[r, holes] = pad
-        indices[missing] = filled[inverse.reshape(-1)]
+        rows = indices[missing]
+        # A row holds at most N - 1 joints, so its lowest unused joints lie below 2N.
+        candidates = np.arange(min(joint_count, 2 * rows.shape[1]))
+        free = ~(rows[:, :, None] == candidates[None, None, :]).any(axis=1)
+        free_in_order = np.argsort(~free, axis=1, kind="stable")  # free candidates first, ascending
+        holes = rows < 0
+        hole_rank = np.cumsum(holes, axis=1) - 1
+        available = free.sum(axis=1, keepdims=True)
+        picked = np.take_along_axis(free_in_order, np.minimum(hole_rank, free_in_order.shape[1] - 1), axis=1)
+        rows[holes] = np.where(hole_rank < available, picked, 0)[holes]
+        indices[missing] = rows
     weights = weights.astype(np.float32)
     sums = weights.sum(axis=1, keepdims=True, dtype=np.float32)
     weights = np.where(sums > 0, weights / np.where(sums > 0, sums, 1), weights)

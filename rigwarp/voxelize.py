@@ -193,7 +193,7 @@ def voxelize_mesh_device(
         _check_positive("voxel_size", voxel_size)
         return wp.zeros((0, 0, 0), dtype=wp.uint8, device=device), np.zeros(3), float(voxel_length or voxel_size)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    bounds = _used_bounds(vertices, faces)
+    bounds = mesh.bounds
     extent = float(np.max(bounds[1] - bounds[0]))
     length = _resolve_length(mesh.name, extent, voxel_size, voxel_length)
     padding = int(padding)
@@ -202,7 +202,7 @@ def voxelize_mesh_device(
     # consistently wound mesh (the usual case) needs neither the weld nor the re-winding walk.
     topology = None
     if test is InsideTest.AUTO:
-        topology = mesh_topology(faces, vertices)
+        topology = mesh_topology(faces, vertices, device=device)
         open_edges = topology.boundary_edge_count
         test = InsideTest.WINDING if open_edges else InsideTest.CROSSINGS
         if open_edges:
@@ -289,14 +289,6 @@ def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, devi
         outputs=[volumes],
     )
     return float(volumes.numpy().sum() / 6.0)
-
-
-def _used_bounds(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Bounds (2, 3) of the vertices that faces use (like :attr:`Mesh.bounds`, without sorting)."""
-    used = np.zeros(len(vertices), dtype=bool)
-    used[faces.reshape(-1)] = True
-    points = vertices[used]
-    return np.stack([points.min(axis=0), points.max(axis=0)])
 
 
 def _check_grid_size(

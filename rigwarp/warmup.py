@@ -17,7 +17,14 @@ from .device import resolve_device
 
 __all__ = ["KERNEL_MODULES", "load_kernels"]
 
-KERNEL_MODULES = ("rigwarp.kernels.voxelize", "rigwarp.kernels.thin", "rigwarp.kernels.skin")
+KERNEL_MODULES = (
+    "rigwarp.kernels.topology",
+    "rigwarp.kernels.voxelize",
+    "rigwarp.kernels.thin",
+    "rigwarp.kernels.skin",
+)
+CUDA_ONLY_MODULES = ("rigwarp.kernels.topology",)
+"""Modules only CUDA runs use (on the CPU, numpy does their job faster than one Warp thread)."""
 
 
 def load_kernels(device: wp.DeviceLike = None) -> dict[str, float]:
@@ -29,6 +36,8 @@ def load_kernels(device: wp.DeviceLike = None) -> dict[str, float]:
     device = resolve_device(device)
     seconds = {}
     for name in KERNEL_MODULES:
+        if name in CUDA_ONLY_MODULES and not device.is_cuda:
+            continue
         module = importlib.import_module(name)
         start = time.perf_counter()
         wp.load_module(module, device=device)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+import warp as wp
 
+from rigwarp import mesh_io
 from rigwarp.errors import InputError
 from rigwarp.mesh_io import (
     MESH_SUFFIXES,
@@ -121,6 +123,34 @@ def test_mesh_topology_counts_holes_and_winding_breaks_from_one_weld():
     assert mesh_topology(np.zeros((2, 3), dtype=np.int64), vertices) == mesh_topology(np.zeros((0, 3), np.int64))
 
 
+@pytest.mark.parametrize(
+    "device", ["cpu", pytest.param("cuda:0", marks=pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA"))]
+)
+def test_edge_counts_of_warp_sort_match_numpy_sort(device):
+    """Count boundary and same-way edges in Warp kernels exactly as the numpy sort does.
+
+    Covers closed, holed, re-wound and random meshes with degenerate and non-manifold edges.
+    """
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    faces = np.asarray(sphere.faces, dtype=np.int64)
+    flipped = faces.copy()
+    flipped[::7] = flipped[::7][:, [0, 2, 1]]
+    rng = np.random.default_rng(11)
+    cases = [faces, faces[5:], flipped, np.concatenate([faces, faces[:9]])]
+    for _ in range(30):
+        soup = rng.integers(0, 25, (int(rng.integers(1, 120)), 3))
+        soup[::9, 2] = soup[::9, 0]  # degenerate half-edges
+        cases.append(soup)
+    cases.append(np.zeros((3, 3), dtype=np.int64))  # every triangle one vertex
+    warp_device = wp.get_device(device)
+    for case in cases:
+        assert mesh_io._edge_counts_warp(case, warp_device) == mesh_io._edge_counts(case)
+    on_device = mesh_topology(flipped, np.asarray(sphere.vertices), device=device)
+    on_host = mesh_topology(flipped, np.asarray(sphere.vertices))
+    assert on_device.boundary_edge_count == on_host.boundary_edge_count == 0
+    assert on_device.inconsistent_edge_count == on_host.inconsistent_edge_count > 0
+
+
 def test_weld_vertices_matches_rounded_positions_exactly():
     """Give equal ids exactly to positions equal after rounding, -0.0 and 0.0 included, NaN never."""
     rng = np.random.default_rng(3)
@@ -234,3 +264,14 @@ def test_quaternius_gltf_merges_primitives_with_transforms(shared_data):
     assert 1.5 < hi[0] - lo[0] < 2.2 and hi[2] - lo[2] < 0.5  # T-pose: the arm span is about the height
     # The body is closed; the open eyebrows are the only boundary.
     assert 0 < boundary_edge_count(mesh.faces, mesh.vertices) < 0.05 * len(mesh.faces)
+
+
+def test_mesh_bounds_ignore_unused_vertices_and_are_computed_once():
+    """Bounds span only the vertices that triangles use; a second read returns the same array."""
+    box = trimesh.creation.box(extents=(2.0, 4.0, 6.0))
+    vertices = np.vstack([box.vertices, [[100.0, -50.0, 9.0]]])  # a stray point no triangle uses
+    mesh = as_mesh(vertices, box.faces)
+    np.testing.assert_array_equal(mesh.bounds, [[-1.0, -2.0, -3.0], [1.0, 2.0, 3.0]])
+    assert mesh.bounds is mesh.bounds and mesh.extent == 6.0
+    every = as_mesh(box.vertices, box.faces)
+    np.testing.assert_array_equal(every.bounds, mesh.bounds)

@@ -332,3 +332,55 @@ def test_pruned_spreading_keeps_nearest_bones_exact(u_case):
         np.testing.assert_array_equal(indices, full_indices[:, :influences])
         top = full_weights[:, :influences]
         np.testing.assert_allclose(weights, top / top.sum(axis=1, keepdims=True), rtol=1e-5)
+
+
+def test_blend_weights_kernel_matches_the_formula_and_fills_rows_like_finish_rows():
+    """exp(-(total - nearest) / width) normalised, holes filled with the lowest unused joints (weight 0)."""
+    import warp as wp
+
+    from rigwarp import skin as skin_module
+    from rigwarp.kernels import skin as skin_kernels
+
+    rng = np.random.default_rng(4)
+    vertex_count, slots, bone_count, joint_count = 300, 4, 6, 9
+    solid_ijk = rng.integers(0, 20, (50, 3)).astype(np.int32)
+    vertex_voxel = rng.integers(0, 50, vertex_count).astype(np.int32)
+    points = solid_ijk[vertex_voxel] + rng.uniform(-0.5, 1.5, (vertex_count, 3))
+    reached_count = rng.integers(1, slots + 1, vertex_count)
+    bones = np.full((vertex_count, slots), -1, np.int32)
+    distances = np.full((vertex_count, slots), skin_kernels.DISTANCE_INFINITY, np.int32)
+    for v in range(vertex_count):
+        bones[v, : reached_count[v]] = rng.choice(bone_count, reached_count[v], replace=False)
+        distances[v, : reached_count[v]] = np.sort(rng.integers(0, 20 * skin_kernels.DISTANCE_SCALE, reached_count[v]))
+    bone_joint = np.array([1, 2, 4, 5, 7, 8], np.int32)
+    width, cap = 3.0, 0.5 * np.sqrt(3.0)
+    indices = wp.empty((vertex_count, slots), dtype=wp.int32, device="cpu")
+    weights = wp.empty((vertex_count, slots), dtype=wp.float32, device="cpu")
+    wp.launch(
+        skin_kernels.blend_weights_kernel,
+        dim=vertex_count,
+        inputs=[
+            wp.array(points, dtype=wp.vec3d),
+            wp.array(vertex_voxel, dtype=wp.int32),
+            wp.array(solid_ijk, dtype=wp.vec3i),
+            wp.array(bones, dtype=wp.int32),
+            wp.array(distances, dtype=wp.int32),
+            wp.array(bone_joint, dtype=wp.int32),
+            wp.float64(width),
+            wp.float64(cap),
+            joint_count,
+        ],
+        outputs=[indices, weights],
+        device="cpu",
+    )
+    reached = bones >= 0
+    offset = np.minimum(np.linalg.norm(points - (solid_ijk[vertex_voxel] + 0.5), axis=1), cap)
+    total = np.where(reached, distances / skin_kernels.DISTANCE_SCALE + offset[:, None], 1.0)
+    raw = np.where(reached, np.exp(-(total - total[:, :1]) / width), 0.0)
+    expected_indices, expected_weights = skin_module._finish_rows(
+        np.where(reached, bone_joint[np.maximum(bones, 0)], -1), raw / raw.sum(axis=1, keepdims=True), joint_count
+    )
+    np.testing.assert_array_equal(indices.numpy(), expected_indices)
+    np.testing.assert_allclose(weights.numpy(), expected_weights, atol=1e-6)
+    np.testing.assert_allclose(weights.numpy().sum(axis=1), 1.0, atol=1e-6)
+    assert (np.diff(weights.numpy(), axis=1) <= 1e-7).all()
