@@ -60,6 +60,10 @@ def _meshes(data: Path):
     return out
 
 
+GPU_MAX_VOXELS = 800**3
+"""Grid limit of the CUDA rows: above the library's default (512**3) so the armadillo fits at 0.15 %."""
+
+
 def _resident(mesh, size: float, device: str, loop: str):
     """Voxelize and thin on ``device`` with the occupancy kept there; (solid, curve) read back at the end."""
     import warp as wp
@@ -69,7 +73,7 @@ def _resident(mesh, size: float, device: str, loop: str):
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        occupancy, _, _ = voxelize_mesh_device(mesh, voxel_size=size, device=device)
+        occupancy, _, _ = voxelize_mesh_device(mesh, voxel_size=size, max_voxels=GPU_MAX_VOXELS, device=device)
     curve, _ = thin_device(occupancy, loop=loop if wp.get_device(device).is_cuda else "exact", device=device)
     return occupancy.numpy(), curve.numpy()
 
@@ -139,7 +143,9 @@ def measure(
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    t_vox, solid = _best(lambda: voxelize_mesh(mesh, voxel_size=size, device=cuda), repeat)
+                    t_vox, solid = _best(
+                        lambda: voxelize_mesh(mesh, voxel_size=size, max_voxels=GPU_MAX_VOXELS, device=cuda), repeat
+                    )
                 t_thin, (curve, stats) = _best(lambda: thin_voxels_with_stats(solid, device=cuda), repeat)
                 t_tree, tree = _best(lambda: build_skeleton_tree(curve, solid), 1)
                 # Device-resident voxelize + thin: nothing of grid size crosses to the host in between.
