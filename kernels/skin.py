@@ -249,6 +249,12 @@ def seed_distances_kernel(
     stamp[pair] = 1
 
 
+@wp.func
+def _falloff(distance: wp.int32, offset: wp.float64, nearest: wp.float64, width: wp.float64) -> wp.float64:
+    """Unnormalised weight of a bone at fixed-point ``distance`` from the voxel; ``offset`` [voxels] from its centre."""
+    return wp.exp(-(wp.float64(distance) / wp.float64(_SCALE) + offset - nearest) / width)
+
+
 @wp.kernel
 def blend_weights_kernel(
     points: wp.array[wp.vec3d],
@@ -279,17 +285,16 @@ def blend_weights_kernel(
         wp.float64(ijk[0]) + wp.float64(0.5), wp.float64(ijk[1]) + wp.float64(0.5), wp.float64(ijk[2]) + wp.float64(0.5)
     )
     offset = wp.min(wp.length(points[v] - centre), max_offset)
-    scale = wp.float64(_SCALE)
-    nearest = wp.float64(bone_distance[v, 0]) / scale + offset
+    nearest = wp.float64(bone_distance[v, 0]) / wp.float64(_SCALE) + offset
     raw_sum = wp.float64(0.0)
     for s in range(slots):
         if bones[v, s] >= 0:
-            raw_sum += wp.exp(-(wp.float64(bone_distance[v, s]) / scale + offset - nearest) / width)
+            raw_sum += _falloff(bone_distance[v, s], offset, nearest, width)
     raw_sum = wp.max(raw_sum, wp.float64(2.2250738585072014e-308))  # float64's smallest normal
     sum32 = wp.float32(0.0)
     for s in range(slots):
         if bones[v, s] >= 0:
-            raw = wp.exp(-(wp.float64(bone_distance[v, s]) / scale + offset - nearest) / width)
+            raw = _falloff(bone_distance[v, s], offset, nearest, width)
             sum32 += wp.float32(raw / raw_sum)
     next_joint = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
     for s in range(slots):
@@ -297,7 +302,7 @@ def blend_weights_kernel(
         weight = wp.float32(0.0)
         if b >= 0:
             indices[v, s] = bone_joint[b]
-            raw = wp.exp(-(wp.float64(bone_distance[v, s]) / scale + offset - nearest) / width)
+            raw = _falloff(bone_distance[v, s], offset, nearest, width)
             weight = wp.float32(raw / raw_sum)
             if sum32 > wp.float32(0.0):
                 weight = weight / sum32
