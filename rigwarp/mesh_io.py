@@ -169,7 +169,9 @@ class MeshTopology:
         return self.inconsistent_edge_count == 0
 
 
-def mesh_topology(faces: np.ndarray, vertices: np.ndarray | None = None, *, device=None) -> MeshTopology:
+def mesh_topology(
+    faces: np.ndarray, vertices: np.ndarray | None = None, *, device=None, device_faces=None
+) -> MeshTopology:
     """Boundary-edge count and winding consistency of a triangle mesh, O(F log F).
 
     With ``vertices``, vertices at the same position are welded first (so UV seams of glTF and
@@ -183,11 +185,13 @@ def mesh_topology(faces: np.ndarray, vertices: np.ndarray | None = None, *, devi
         device: Warp device for the first edge sort; a CUDA device sorts there (numpy's sort takes
             about 0.5 s of host time per million triangles), ``None`` or a CPU device sorts in numpy.
             The weld, where one is needed, is always on the host. Counts do not depend on the device.
+        device_faces: The same faces already on that CUDA device, a Warp array (F,) of vec3i, so
+            they are not uploaded a second time; ``None`` uploads them.
     """
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0:
         return MeshTopology(0, 0)
-    boundary, inconsistent = _edge_counts(faces, device)
+    boundary, inconsistent = _edge_counts(faces, device, device_faces)
     if vertices is None or (boundary == 0 and inconsistent == 0):
         return MeshTopology(boundary, inconsistent)
     weld = weld_vertices(vertices)
@@ -195,13 +199,13 @@ def mesh_topology(faces: np.ndarray, vertices: np.ndarray | None = None, *, devi
     return MeshTopology(boundary, inconsistent, weld)
 
 
-def _edge_counts(faces: np.ndarray, device=None) -> tuple[int, int]:
+def _edge_counts(faces: np.ndarray, device=None, device_faces=None) -> tuple[int, int]:
     """(boundary edges, same-way manifold edges) of ``faces`` (F, 3) int64 as indexed."""
     if device is not None:
         import warp as wp
 
         if wp.get_device(device).is_cuda and int(faces.max()) < 2**30:  # keys below 2**61
-            return _edge_counts_warp(faces, wp.get_device(device))
+            return _edge_counts_warp(faces, wp.get_device(device), device_faces)
     start = faces.reshape(-1)
     end = faces[:, [1, 2, 0]].reshape(-1)
     keep = start != end
@@ -222,7 +226,7 @@ def _edge_counts(faces: np.ndarray, device=None) -> tuple[int, int]:
     return boundary, inconsistent
 
 
-def _edge_counts_warp(faces: np.ndarray, device) -> tuple[int, int]:
+def _edge_counts_warp(faces: np.ndarray, device, device_faces=None) -> tuple[int, int]:
     """:func:`_edge_counts` with the keys built, sorted and counted by Warp kernels on ``device``."""
     import warp as wp
 
@@ -230,7 +234,7 @@ def _edge_counts_warp(faces: np.ndarray, device) -> tuple[int, int]:
 
     count = 3 * len(faces)
     with wp.ScopedDevice(device):
-        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i)
+        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i) if device_faces is None else device_faces
         keys = wp.empty(2 * count, dtype=wp.int64)  # radix_sort_pairs needs twice the room
         values = wp.zeros(2 * count, dtype=wp.int32)
         wp.launch(

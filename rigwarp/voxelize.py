@@ -200,9 +200,10 @@ def voxelize_mesh_device(
     shape, origin = grid_shape(bounds, length, padding)
     # One weld and edge sort serves both the inside-test choice and the winding check; a closed,
     # consistently wound mesh (the usual case) needs neither the weld nor the re-winding walk.
+    wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
     topology = None
     if test is InsideTest.AUTO:
-        topology = mesh_topology(faces, vertices, device=device)
+        topology = mesh_topology(faces, vertices, device=device, device_faces=wp_faces)
         open_edges = topology.boundary_edge_count
         test = InsideTest.WINDING if open_edges else InsideTest.CROSSINGS
         if open_edges:
@@ -221,10 +222,10 @@ def voxelize_mesh_device(
             "voxelizing with them re-wound consistently (outward)",
             stacklevel=_warning_level,
         )
+        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
     nx, ny, nz = shape
     with wp.ScopedDevice(device):
         wp_vertices = wp.array(vertices, dtype=wp.vec3d, device=device)
-        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
         if _signed_volume(wp_vertices, wp_faces, vertices.mean(axis=0), device) < 0:
             warnings.warn(
                 f"{mesh.name}: the mesh's signed volume is negative (faces wound clockwise seen from outside); "
