@@ -275,8 +275,9 @@ def blend_weights_kernel(
     offset from that voxel's centre (capped at ``max_offset``) [voxels]; it weighs
     ``exp(-(total - nearest total) / width)``, normalised in float64, rounded to float32 and
     normalised again so the float32 row sums to 1. Unreached slots take the lowest joints not yet
-    in the row (joint 0 where none is left) with weight 0. Launch with ``dim=len(points)``;
-    ``points`` are in grid coordinates [voxel edges from the grid origin].
+    in the row (joint 0 where none is left) with weight 0, so a vertex that reached no bone has an
+    all-zero row (the caller falls back for those). Launch with ``dim=len(points)``; ``points`` are
+    in grid coordinates [voxel edges from the grid origin].
     """
     v = wp.tid()
     slots = bones.shape[1]
@@ -291,21 +292,15 @@ def blend_weights_kernel(
         if bones[v, s] >= 0:
             raw_sum += _falloff(bone_distance[v, s], offset, nearest, width)
     raw_sum = wp.max(raw_sum, wp.float64(2.2250738585072014e-308))  # float64's smallest normal
+    # Float32 weights and joints first, then the float32 renormalisation over the written row.
     sum32 = wp.float32(0.0)
-    for s in range(slots):
-        if bones[v, s] >= 0:
-            raw = _falloff(bone_distance[v, s], offset, nearest, width)
-            sum32 += wp.float32(raw / raw_sum)
     next_joint = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
     for s in range(slots):
         b = bones[v, s]
         weight = wp.float32(0.0)
         if b >= 0:
             indices[v, s] = bone_joint[b]
-            raw = _falloff(bone_distance[v, s], offset, nearest, width)
-            weight = wp.float32(raw / raw_sum)
-            if sum32 > wp.float32(0.0):
-                weight = weight / sum32
+            weight = wp.float32(_falloff(bone_distance[v, s], offset, nearest, width) / raw_sum)
         else:
             found = int(-1)  # noqa: RUF046
             while next_joint < joint_count and found < 0:
@@ -319,3 +314,7 @@ def blend_weights_kernel(
                 next_joint += 1
             indices[v, s] = wp.max(found, 0)
         weights[v, s] = weight
+        sum32 += weight
+    if sum32 > wp.float32(0.0):
+        for s in range(slots):
+            weights[v, s] = weights[v, s] / sum32

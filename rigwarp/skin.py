@@ -209,8 +209,7 @@ def skin_weights(
         device=device,
     )
     indices, weights = indices_wp.numpy(), weights_wp.numpy()
-    reached = bones.numpy()[:, :1] >= 0
-    lost = ~reached[:, 0]
+    lost = weights[:, 0] == 0  # no bone reached: the nearest bone, where there is one, weighs >= 1/N
     if lost.any():
         fallback_indices, fallback_weights = _ranked_euclidean(vertices[lost], rig, influences, power=None)
         indices[lost], weights[lost] = fallback_indices, fallback_weights
