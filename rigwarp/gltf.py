@@ -44,15 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from .errors import InputError
 from .types import JointAnimation, Mesh, Rig
-from .writing import (
-    check_animation,
-    check_mesh,
-    check_output_path,
-    check_rig,
-    check_weights,
-    plain_metadata,
-    replace_atomically,
-)
+from .writing import check_asset, plain_metadata, replace_atomically
 
 __all__ = ["GLTF_SUFFIXES", "accessor_array", "gltf_conversion", "read_gltf", "write_gltf"]
 
@@ -299,15 +291,12 @@ def write_gltf(
         InputError: If the suffix is not .glb/.gltf, the folder is missing, or the rig, mesh, weights
             or animation are malformed or do not match each other.
     """
-    target = check_output_path(path, GLTF_SUFFIXES, "glTF")
-    vertices, faces = check_mesh(mesh)
-    check_rig(rig)
-    joint_count = rig.joint_count
     if weights is None:
         raise InputError("write_gltf needs skin weights (joint_indices, joint_weights); compute them with skin_weights")
-    joint_indices, joint_weights = check_weights(weights, len(vertices), joint_count)
-    if animation is not None:
-        check_animation(animation, joint_count)
+    target, vertices, faces, (joint_indices, joint_weights) = check_asset(
+        path, GLTF_SUFFIXES, "glTF", mesh, rig, weights, animation
+    )
+    joint_count = rig.joint_count
     parents = np.asarray(rig.parents, dtype=np.int64)
     if any(not -1 <= p < j for j, p in enumerate(parents.tolist())):
         raise InputError("rig.parents must list parents before children with the root's parent -1")

@@ -36,15 +36,7 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 from .errors import InputError
 from .skin import nearest_bone_weights
 from .types import GeometricSkeleton, JointAnimation, Mesh, NodeKind, Rig
-from .writing import (
-    check_animation,
-    check_mesh,
-    check_output_path,
-    check_rig,
-    check_weights,
-    plain_metadata,
-    replace_atomically,
-)
+from .writing import check_asset, check_mesh, check_output_path, plain_metadata, replace_atomically
 
 __all__ = [
     "USD_SUFFIXES",
@@ -275,18 +267,10 @@ def write_usd(
         InputError: If the suffix is not a USD one, the folder is missing, or the rig, mesh, weights
             or animation are malformed or do not match each other.
     """
-    target = check_output_path(path, USD_SUFFIXES, "USD")
-    vertices, faces = check_mesh(mesh)
-    check_rig(rig)
-    joint_count = rig.joint_count
+    target, vertices, faces, checked = check_asset(path, USD_SUFFIXES, "USD", mesh, rig, weights, animation)
     tokens = joint_paths(rig.joint_names, np.asarray(rig.parents))
-    if weights is None:
-        # A rigid placeholder binding, so a rig written without weights still deforms.
-        joint_indices, joint_weights = nearest_bone_weights(rig, mesh, influences=1)
-    else:
-        joint_indices, joint_weights = check_weights(weights, len(vertices), joint_count)
-    if animation is not None:
-        check_animation(animation, joint_count)
+    # Without weights, a rigid placeholder binding, so a rig written without them still deforms.
+    joint_indices, joint_weights = nearest_bone_weights(rig, mesh, influences=1) if checked is None else checked
 
     stage, root = _new_stage(mesh, UsdSkel.Root, up_axis, meters_per_unit, metadata)
     root_path = root.GetPath()

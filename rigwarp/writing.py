@@ -21,6 +21,7 @@ from .types import JointAnimation, Mesh, Rig
 
 __all__ = [
     "check_animation",
+    "check_asset",
     "check_mesh",
     "check_output_path",
     "check_rig",
@@ -28,6 +29,30 @@ __all__ = [
     "plain_metadata",
     "replace_atomically",
 ]
+
+
+def check_asset(
+    path: str | os.PathLike,
+    suffixes: Sequence[str],
+    format_name: str,
+    mesh: Mesh,
+    rig: Rig,
+    weights: tuple[np.ndarray, np.ndarray] | None,
+    animation: JointAnimation | None,
+) -> tuple[Path, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """Everything a rigged-asset writer is given, checked in one order for every format.
+
+    Returns:
+        The output path, the vertices (V, 3) float64, the faces (F, 3) int32 and the weights as
+        ``(joint_indices (V, N) int32, joint_weights (V, N) float32)``, or ``None`` where none were given.
+    """
+    target = check_output_path(path, suffixes, format_name)
+    vertices, faces = check_mesh(mesh)
+    check_rig(rig)
+    checked = None if weights is None else check_weights(weights, len(vertices), rig.joint_count)
+    if animation is not None:
+        check_animation(animation, rig.joint_count)
+    return target, vertices, faces, checked
 
 
 def check_output_path(path: str | os.PathLike, suffixes: Sequence[str], format_name: str) -> Path:
