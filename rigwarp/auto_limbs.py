@@ -57,6 +57,7 @@ from scipy.sparse.csgraph import dijkstra
 from .errors import InputError, SkeletonError
 from .limb_picks import end_listing, resolve_limb_nodes
 from .limb_tags import LIMBS, find_limb_joints
+from .polyline import arc_lengths, at_arc_length
 from .types import GeometricSkeleton, LogicSkeleton
 
 __all__ = ["DEFAULT_THRESHOLD", "LimbLabelError", "LimbProposal", "auto_limbs", "format_limbs_line", "propose_limbs"]
@@ -276,15 +277,11 @@ class _Tree:
 
     def arc(self, nodes: np.ndarray) -> np.ndarray:
         """Cumulative arc length [mesh units] along ``nodes``, starting at 0."""
-        p = self.g.positions[nodes]
-        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+        return arc_lengths(self.g.positions[nodes])
 
     def point_at(self, nodes: np.ndarray, distance: float) -> np.ndarray:
         """Point [mesh units] at arc length ``distance`` along ``nodes`` (clamped to its ends)."""
-        s = self.arc(nodes)
-        p = self.g.positions[nodes]
-        distance = float(np.clip(distance, 0.0, s[-1]))
-        return np.array([np.interp(distance, s, p[:, k]) for k in range(3)])
+        return at_arc_length(self.g.positions[nodes], self.arc(nodes), distance)
 
 
 @dataclass

@@ -39,6 +39,7 @@ from .errors import InputError, SkeletonError
 from .limb_picks import LimbPick, resolve_limb_nodes
 from .limb_tags import LIMBS, LimbJoints, find_limb_joints
 from .placement import fused_legs_shift, hips_below_node, refine_fractions, shoulder_on_torso
+from .polyline import arc_lengths, at_arc_length
 from .transforms import align_directions, compose, local_from_world
 from .types import GeometricSkeleton, LogicSkeleton, Rig
 
@@ -347,10 +348,12 @@ def _point_at_length(polyline: np.ndarray, thickness: np.ndarray, length: float)
 
     Returns the index of the first node at or past it, the interpolated point (3,) and its thickness.
     """
-    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(polyline, axis=0), axis=1))])
-    cut = int(np.searchsorted(along, length))
-    point = np.array([np.interp(length, along, polyline[:, a]) for a in range(3)])
-    return cut, point, float(np.interp(length, along, thickness))
+    along = arc_lengths(polyline)
+    return (
+        int(np.searchsorted(along, length)),
+        at_arc_length(polyline, along, length),
+        float(np.interp(length, along, thickness)),
+    )
 
 
 def _orient(
@@ -469,8 +472,7 @@ def _polyline_length(points: np.ndarray) -> float:
 
 def _cumulative_fractions(points: np.ndarray) -> np.ndarray:
     """Normalized arc length 0..1 at each point of a polyline (n, 3); a zero-length one gives 0s."""
-    steps = np.linalg.norm(np.diff(points, axis=0), axis=1) if len(points) > 1 else np.zeros(0)
-    cumulative = np.concatenate([[0.0], np.cumsum(steps)])
+    cumulative = arc_lengths(points)
     return cumulative / cumulative[-1] if cumulative[-1] > 0 else np.zeros(len(points))
 
 
@@ -479,7 +481,7 @@ def _points_at_fractions(polyline: np.ndarray, fractions: np.ndarray) -> np.ndar
     if len(polyline) == 1:
         return np.repeat(polyline, len(fractions), axis=0)
     along = _cumulative_fractions(polyline)
-    return np.stack([np.interp(fractions, along, polyline[:, axis]) for axis in range(3)], axis=1)
+    return at_arc_length(polyline, along, fractions)
 
 
 def _global_scale(rest_positions, chains, curves) -> float:

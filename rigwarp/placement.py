@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .polyline import arc_lengths, at_arc_length
+
 __all__ = [
     "BEND_MIN_DEGREES",
     "BEND_SCALE",
@@ -96,8 +98,7 @@ def refine_fractions(
         raise ValueError(f"voxel_size must be positive, got {voxel_size}")
     if len(out) < 3 or len(polyline) < 3:
         return out
-    steps = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
+    along = arc_lengths(polyline)
     length = along[-1]
     if length < 6 * voxel_size:
         return out
@@ -106,7 +107,7 @@ def refine_fractions(
     count = int(np.ceil(length / voxel_size)) + 1
     u = np.linspace(0.0, length, count)
     step = u[1] - u[0]
-    points = np.stack([np.interp(u, along, polyline[:, a]) for a in range(3)], axis=1)
+    points = at_arc_length(polyline, along, u)
     radius = _smooth(np.interp(u, along, thickness), max(1, round(voxel_size / step)))
     bend = _bend_degrees(points, max(3, round(max(3 * voxel_size, BEND_SCALE * length) / step)))
 
@@ -227,7 +228,7 @@ def fused_legs_shift(
     shift = (logic_ratio * upper_length - leg_length) / (1.0 + logic_ratio)
     if len(spine) < 2 or not voxel_size > 0 or spine_thickness[0] <= 0:
         return 0.0
-    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(spine, axis=0), axis=1))])
+    along = arc_lengths(spine)
     count = int(min(shift, along[-1]) / voxel_size) + 1
     if count < 3:
         return 0.0
@@ -252,10 +253,8 @@ def hips_below_node(polyline: np.ndarray, thickness: float) -> np.ndarray:
     start = polyline[0]
     if len(polyline) < 2 or thickness <= 0:
         return start.copy()
-    steps = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
-    reach = min(2.0 * thickness, along[-1])
-    ahead = np.array([np.interp(reach, along, polyline[:, a]) for a in range(3)])
+    along = arc_lengths(polyline)
+    ahead = at_arc_length(polyline, along, min(2.0 * thickness, along[-1]))
     direction = ahead - start
     norm = np.linalg.norm(direction)
     return start - HIP_DROP * thickness * direction / norm if norm > 0 else start.copy()
@@ -294,12 +293,11 @@ def shoulder_on_torso(
     """
     torso = np.asarray(torso, dtype=np.float64)
     curve_shoulder = np.asarray(curve_shoulder, dtype=np.float64)
-    steps = np.linalg.norm(np.diff(torso, axis=0), axis=1) if len(torso) > 1 else np.zeros(0)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
+    along = arc_lengths(torso)
     if len(torso) < 2 or along[-1] <= 0 or offset <= 0:
         return curve_shoulder.copy()
     at = float(np.clip(level, 0.0, 1.0)) * along[-1]
-    point = np.array([np.interp(at, along, torso[:, a]) for a in range(3)])
+    point = at_arc_length(torso, along, at)
     segment = min(int(np.searchsorted(along, at, side="right")) - 1, len(torso) - 2)
     tangent = torso[segment + 1] - torso[segment]
     tangent /= max(np.linalg.norm(tangent), 1e-12)
