@@ -256,29 +256,27 @@ def measure(
         t_res, _ = _best(lambda: _resident(big, 0.0065, cuda, "auto"), repeat)
         row["resident_vox_thin"] = t_res
         report("pipeline", row)
-        # End to end (auto limbs, weights, .usdc write) on the 1M mesh.
+        # End to end (auto limbs, weights, .usdc write) on the 1M mesh, and on the same mesh with its
+        # vertices numbered in order of first use: USD's crate writer encodes faceVertexIndices through
+        # a hash of index deltas that degrades on the subdivided order.
+        renumbered = first_use_order(big)
         with tempfile.TemporaryDirectory() as tmp:
-            try:
-                rig_to_usd(big, DEMO_BVH_PATH, f"{tmp}/big.usdc", device=cuda)
-                t, result = _best(lambda: rig_to_usd(big, DEMO_BVH_PATH, f"{tmp}/big.usdc", device=cuda), repeat)
-                row = {"mesh": "armadillo subdivided", "tris": len(big.faces), "device": cuda, "total": t}
-                row.update({f"stage_{k}": v for k, v in result.timings.items()})
-            except Exception as exc:
-                row = {"mesh": "armadillo subdivided rig", "error": f"{type(exc).__name__}: {exc}"[:200]}
-            report("pipeline", row)
-            # The same mesh with its vertices numbered in order of first use: USD's crate writer encodes
-            # faceVertexIndices through a hash of index deltas that degrades on the subdivided order.
-            renumbered = first_use_order(big)
-            try:
-                rig_to_usd(renumbered, DEMO_BVH_PATH, f"{tmp}/first_use.usdc", device=cuda)
-                t, result = _best(
-                    lambda: rig_to_usd(renumbered, DEMO_BVH_PATH, f"{tmp}/first_use.usdc", device=cuda), repeat
-                )
-                row = {"mesh": "armadillo subdivided, vertices by first use", "tris": len(big.faces), "device": cuda}
-                row.update({"total": t, **{f"stage_{k}": v for k, v in result.timings.items()}})
-            except Exception as exc:
-                row = {"mesh": "armadillo first-use rig", "error": f"{type(exc).__name__}: {exc}"[:200]}
-            report("pipeline", row)
+            for label, variant in (
+                ("armadillo subdivided", big),
+                ("armadillo subdivided, vertices by first use", renumbered),
+            ):
+                output = f"{tmp}/{variant.name}.usdc"
+                try:
+                    rig_to_usd(variant, DEMO_BVH_PATH, output, device=cuda)
+                    t, result = _best(
+                        lambda variant=variant, output=output: rig_to_usd(variant, DEMO_BVH_PATH, output, device=cuda),
+                        repeat,
+                    )
+                    row = {"mesh": label, "tris": len(variant.faces), "device": cuda, "total": t}
+                    row.update({f"stage_{k}": v for k, v in result.timings.items()})
+                except Exception as exc:
+                    row = {"mesh": f"{label} rig", "error": f"{type(exc).__name__}: {exc}"[:200]}
+                report("pipeline", row)
             report("usd_save", {"order": "as subdivided", **usd_index_save_seconds(big.faces, f"{tmp}/i.usdc")})
             report("usd_save", {"order": "first use", **usd_index_save_seconds(renumbered.faces, f"{tmp}/j.usdc")})
     except Exception as exc:
@@ -292,8 +290,8 @@ def first_use_order(mesh):
     from rigwarp.mesh_io import as_mesh
 
     flat = np.asarray(mesh.faces).reshape(-1)
-    _, first = np.unique(flat, return_index=True)
-    used = np.unique(flat)[np.argsort(first)]  # old ids, first used first
+    ids, first = np.unique(flat, return_index=True)
+    used = ids[np.argsort(first)]  # old ids, first used first
     new_id = np.full(len(mesh.vertices), -1, dtype=np.int64)
     new_id[used] = np.arange(len(used))
     return as_mesh(mesh.vertices[used], new_id[mesh.faces], name=f"{mesh.name}_first_use")
