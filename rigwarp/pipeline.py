@@ -21,8 +21,9 @@ from .skin import SKINNING_METHOD, skin_weights
 from .thin import thin_device
 from .tree import build_skeleton_tree
 from .types import GeometricSkeleton, JointAnimation, LogicSkeleton, Mesh, Rig, VoxelGrid
-from .usdskel import write_usd
+from .usdskel import USD_SUFFIXES, write_usd
 from .voxelize import voxelize_mesh_device
+from .writing import check_output_path
 
 __all__ = ["RigResult", "extract_skeleton", "rig", "rig_to_usd"]
 
@@ -177,6 +178,8 @@ def rig_to_usd(
         debug_layer: Also write the geometric skeleton's inspection prims.
         Other arguments: as for :func:`rig`.
     """
+    if output is not None:  # a bad output path fails before the work, not after it
+        check_output_path(output, USD_SUFFIXES + GLTF_SUFFIXES, "a rigged asset")
     stages = _Stages(on_stage)
     mesh = stages.run("load", _as_mesh, mesh)
     logic = stages.run("load skeleton", _as_logic, skeleton)

@@ -161,3 +161,12 @@ def test_demo_bvh_is_the_logic_skeleton_with_five_ends():
     logic = load_skeleton(DEMO_BVH_PATH)
     assert int(logic.is_end_site.sum()) == 5
     assert logic.motion is not None and logic.motion.frame_count >= 24
+
+
+@pytest.mark.parametrize("name", ["rig.fbx", "missing_folder/rig.usda"])
+def test_rig_to_usd_rejects_a_bad_output_path_before_any_stage(mannequin, tmp_path, name):
+    """An unwritable output path is one InputError before loading or extracting, and nothing is written."""
+    ran = []
+    with pytest.raises(InputError, match=r"\.glb|does not exist"):
+        rig_to_usd(mannequin.mesh, DEMO_BVH_PATH, tmp_path / name, device="cpu", on_stage=lambda s, t: ran.append(s))
+    assert ran == [] and list(tmp_path.iterdir()) == []
