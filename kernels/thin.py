@@ -26,9 +26,12 @@ depends on it (see :func:`delete_simple_kernel`).
 
 Loop control: every per-iteration kernel also reads a small ``control`` array (see the
 ``CONTROL_*`` indices) and returns at once when thinning has stopped, and bounds its work by the
-live counts held on the device, so an iteration can be launched with fixed (capacity) sizes and
-without the host looking at the counts: the host may read the status every few iterations, or the
-iterations may run as a captured CUDA graph loop (``wp.capture_while``) with no host read at all.
+live counts held on the device, so an iteration can be launched with fixed sizes and without the
+host looking at the counts: the host may read the status every few iterations, or the iterations
+may run as a captured CUDA graph loop (``wp.capture_while``) with no host read at all. The list
+kernels walk their entries grid-stride (thread ``t`` of ``thread_count`` takes entries ``t``,
+``t + thread_count``, ...), so those fixed sizes can fit the device instead of the lists'
+capacity (every object voxel), which late iterations would otherwise spend on idle threads.
 """
 
 from typing import Final
@@ -215,6 +218,7 @@ def delete_simple_kernel(
     counts: wp.array[wp.int32],
     subfield: int,
     segment_start: int,
+    thread_count: int,
     stride_i: int,
     stride_j: int,
     control: wp.array[wp.int32],
@@ -230,17 +234,23 @@ def delete_simple_kernel(
     Deleting such a set of simple points preserves topology, as deleting them one by one would.
     Deleted voxels become ``DELETED``; ``status[8]`` counts them.
 
-    Launch with at least ``counts[subfield]`` threads (an upper bound such as the segment's capacity
-    lets a launch be recorded once, e.g. in a CUDA graph); the others, and every thread once
-    ``control[CONTROL_ACTIVE]`` is 0, return at once.
+    Grid-stride: thread ``t`` of a launch of ``thread_count`` threads takes entries ``t``,
+    ``t + thread_count``, ... below ``counts[subfield]``, so a launch can be recorded once (e.g. in
+    a CUDA graph) with a size that fits the device rather than the list's capacity, and threads
+    past the live count cost nothing. Every thread returns at once when ``control[CONTROL_ACTIVE]`` is 0.
     """
     tid = wp.tid()
-    if control[CONTROL_ACTIVE] == 0 or tid >= counts[subfield]:
+    if control[CONTROL_ACTIVE] == 0:
         return
-    index = candidates[segment_start + tid]
-    if is_simple(neighborhood_mask(occupancy, index, stride_i, stride_j)):
-        occupancy[index] = DELETED
-        wp.atomic_add(status, SUBFIELD_COUNT, 1)
+    deleted = int(0)  # noqa: RUF046 (Warp needs a typed declaration for a loop-mutated local)
+    for entry in range(tid, counts[subfield], thread_count):
+        index = candidates[segment_start + entry]
+        if is_simple(neighborhood_mask(occupancy, index, stride_i, stride_j)):
+            occupancy[index] = DELETED
+            deleted += 1
+    # One atomic per thread rather than per deletion: all threads count into one status entry.
+    if deleted > 0:
+        wp.atomic_add(status, SUBFIELD_COUNT, deleted)
 
 
 @wp.func
@@ -281,39 +291,18 @@ def locate_in_segments(tid: int, counts: wp.array[wp.int32], segment_starts: wp.
     return wp.vec2i(segment_starts[subfield] + local, subfield)
 
 
-@wp.kernel
-def gather_candidates_kernel(
+@wp.func
+def gather_entry(
     occupancy: wp.array[wp.uint8],
-    candidates: wp.array[wp.int32],
-    counts: wp.array[wp.int32],
-    segment_starts: wp.array[wp.int32],
+    index: int,
+    subfield: int,
     stride_i: int,
     stride_j: int,
-    control: wp.array[wp.int32],
+    segment_starts: wp.array[wp.int32],
     next_candidates: wp.array[wp.int32],
     status: wp.array[wp.int32],
 ):
-    """Build the next iteration's candidate lists from this iteration's.
-
-    Launch over ``sum(counts[0:8])`` threads (all segments back to back). Run after all eight
-    deletion passes of the iteration, so the image read here (``OBJECT`` cells) is the image at
-    the start of the next iteration; end points are judged in it (iteration-level end-point
-    checking). The next lists hold every border point with at least two object neighbours:
-
-    * a surviving candidate is still a border point (deletions only add background);
-    * a voxel that just became a border point has a ``DELETED`` face neighbour and no
-      ``BACKGROUND`` one; of its ``DELETED`` face neighbours, the first in
-      :data:`FACE_OFFSETS` order enqueues it, so it is listed exactly once without atomics on
-      the grid.
-
-    Threads past the candidate count, and all threads once ``control[CONTROL_ACTIVE]`` is 0, return at once.
-    """
-    tid = wp.tid()
-    if control[CONTROL_ACTIVE] == 0 or tid >= total_count(counts):
-        return
-    located = locate_in_segments(tid, counts, segment_starts)
-    index = candidates[located[0]]
-    subfield = located[1]
+    """What one list entry (voxel ``index`` of ``subfield``) puts in the next lists; see :func:`gather_candidates_kernel`."""
     value = occupancy[index]
     if value == OBJECT:
         append_if_deletable_later(
@@ -360,24 +349,64 @@ def gather_candidates_kernel(
 
 
 @wp.kernel
+def gather_candidates_kernel(
+    occupancy: wp.array[wp.uint8],
+    candidates: wp.array[wp.int32],
+    counts: wp.array[wp.int32],
+    segment_starts: wp.array[wp.int32],
+    stride_i: int,
+    stride_j: int,
+    control: wp.array[wp.int32],
+    thread_count: int,
+    next_candidates: wp.array[wp.int32],
+    status: wp.array[wp.int32],
+):
+    """Build the next iteration's candidate lists from this iteration's.
+
+    Covers the ``sum(counts[0:8])`` entries of all segments back to back, grid-stride like
+    :func:`delete_simple_kernel`. Run after all eight deletion passes of the iteration, so the
+    image read here (``OBJECT`` cells) is the image at the start of the next iteration; end points
+    are judged in it (iteration-level end-point checking). The next lists hold every border point
+    with at least two object neighbours:
+
+    * a surviving candidate is still a border point (deletions only add background);
+    * a voxel that just became a border point has a ``DELETED`` face neighbour and no
+      ``BACKGROUND`` one; of its ``DELETED`` face neighbours, the first in
+      :data:`FACE_OFFSETS` order enqueues it, so it is listed exactly once without atomics on
+      the grid.
+
+    Every thread returns at once when ``control[CONTROL_ACTIVE]`` is 0.
+    """
+    tid = wp.tid()
+    if control[CONTROL_ACTIVE] == 0:
+        return
+    for entry in range(tid, total_count(counts), thread_count):
+        located = locate_in_segments(entry, counts, segment_starts)
+        gather_entry(
+            occupancy, candidates[located[0]], located[1], stride_i, stride_j, segment_starts, next_candidates, status
+        )
+
+
+@wp.kernel
 def reset_deleted_kernel(
     candidates: wp.array[wp.int32],
     counts: wp.array[wp.int32],
     segment_starts: wp.array[wp.int32],
     control: wp.array[wp.int32],
+    thread_count: int,
     occupancy: wp.array[wp.uint8],
 ):
     """Turn the voxels deleted in this iteration into plain background; run after the gather.
 
-    Launch over at least ``sum(counts[0:8])`` threads, like :func:`gather_candidates_kernel`.
+    Covers the same entries as :func:`gather_candidates_kernel`, grid-stride the same way.
     """
     tid = wp.tid()
-    if control[CONTROL_ACTIVE] == 0 or tid >= total_count(counts):
+    if control[CONTROL_ACTIVE] == 0:
         return
-    located = locate_in_segments(tid, counts, segment_starts)
-    index = candidates[located[0]]
-    if occupancy[index] == DELETED:
-        occupancy[index] = BACKGROUND
+    for entry in range(tid, total_count(counts), thread_count):
+        index = candidates[locate_in_segments(entry, counts, segment_starts)[0]]
+        if occupancy[index] == DELETED:
+            occupancy[index] = BACKGROUND
 
 
 @wp.kernel

@@ -50,6 +50,9 @@ from .types import VoxelGrid
 __all__ = ["ThinStats", "thin_device", "thin_voxels", "thin_voxels_with_stats"]
 
 _SUBFIELD_COUNT = kernels.SUBFIELD_COUNT
+# Resident threads per streaming multiprocessor on recent NVIDIA GPUs (sm_80 to sm_90): a launch of
+# this many per SM fills the device once, and more would only queue blocks that find nothing to do.
+_THREADS_PER_MULTIPROCESSOR = 2048
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,7 @@ def thin_device(
     max_iterations: int | None = None,
     check_every: int = 8,
     loop: str = "auto",
+    max_threads: int | None = None,
     device: wp.DeviceLike = None,
 ) -> tuple[wp.array, ThinStats]:
     """Thin an occupancy that lives on the device, leaving the curve there (see :func:`thin_voxels`).
@@ -153,6 +157,11 @@ def thin_device(
             read per iteration, launches sized to the live lists), ``"bounded"`` (capacity-sized
             launches, status read every ``check_every`` iterations; any device) or ``"graph"``
             (CUDA only).
+        max_threads: Most threads per launch of the ``"bounded"`` and ``"graph"`` loops, whose launches
+            are recorded for each list's capacity (every object voxel of a subfield) while few entries
+            are live late in the loop; the kernels walk their lists grid-stride, so idle threads are not
+            launched at all. None: 2048 per multiprocessor on CUDA (the device full once), the capacity
+            on the CPU. Any value gives the same curve.
         device: Warp device; None uses ``occupancy``'s device.
 
     Returns:
@@ -169,6 +178,10 @@ def thin_device(
     limit = _validated_limit(max_iterations)
     if isinstance(check_every, bool) or not isinstance(check_every, (int, np.integer)) or check_every < 1:
         raise InputError(f"check_every must be an integer >= 1 (iterations between status reads), got {check_every!r}")
+    if max_threads is not None and (
+        isinstance(max_threads, bool) or not isinstance(max_threads, (int, np.integer)) or max_threads < 1
+    ):
+        raise InputError(f"max_threads must be an integer >= 1 or None, got {max_threads!r}")
     device = resolve_device(device if device is not None else occupancy.device)
     mode = _loop_mode(loop, device)
     nx, ny, nz = (int(n) for n in occupancy.shape)
@@ -216,8 +229,10 @@ def thin_device(
         outputs=[lists[0], statuses[0]],
         device=device,
     )
+    if max_threads is None and device.is_cuda:
+        max_threads = _THREADS_PER_MULTIPROCESSOR * int(device.sm_count)
     loop_runner = _ThinLoop(
-        cells, lists, statuses, control, segment_starts, starts, capacities, stride_i, stride_j, device
+        cells, lists, statuses, control, segment_starts, starts, capacities, stride_i, stride_j, max_threads, device
     )
     if mode == "graph":
         loop_runner.run_graph()
@@ -238,15 +253,27 @@ def thin_device(
 class _ThinLoop:
     """The thinning iterations over device buffers, driven in one of three ways (see :func:`thin_device`)."""
 
-    def __init__(self, cells, lists, statuses, control, segment_starts, starts, capacities, stride_i, stride_j, device):
+    def __init__(
+        self, cells, lists, statuses, control, segment_starts, starts, capacities, stride_i, stride_j, thread_limit, device
+    ):
         self.cells, self.lists, self.statuses, self.control = cells, lists, statuses, control
         self.segment_starts, self.starts, self.capacities = segment_starts, starts, capacities
-        self.stride_i, self.stride_j, self.device = stride_i, stride_j, device
+        self.stride_i, self.stride_j, self.thread_limit, self.device = stride_i, stride_j, thread_limit, device
 
-    def _launch_iteration(self, parity: int, counts: np.ndarray | None, record: bool = False):
-        """Launch (or record) one iteration reading list ``parity``; ``counts`` None covers each capacity."""
+    def _launch_iteration(self, parity: int, thread_limit: int | None, record: bool = False):
+        """Launch (or record) one iteration reading list ``parity``.
+
+        The kernels walk their lists grid-stride. ``thread_limit`` None: each launch covers its list's
+        capacity with one entry per thread (the exact loop then shrinks it to the live count). An
+        integer: each launch has at most that many threads, each taking every ``n``-th entry, so a
+        launch recorded for the capacity costs no more than the live entries need.
+        """
         device, cells, control = self.device, self.cells, self.control
         current, following = self.statuses[parity], self.statuses[1 - parity]
+
+        def threads(capacity: int) -> int:
+            return max(capacity if thread_limit is None else min(capacity, thread_limit), 1)
+
         commands = [
             wp.launch(
                 kernels.begin_iteration_kernel,
@@ -257,18 +284,19 @@ class _ThinLoop:
                 record_cmd=record,
             )
         ]
-        sizes = self.capacities if counts is None else counts
         for subfield in range(_SUBFIELD_COUNT):
-            if sizes[subfield] or record:
+            if self.capacities[subfield] or record:
+                count = threads(int(self.capacities[subfield]))
                 commands.append(
                     wp.launch(
                         kernels.delete_simple_kernel,
-                        dim=max(int(sizes[subfield]), 1),
+                        dim=count,
                         inputs=[
                             self.lists[parity],
                             current,
                             subfield,
                             int(self.starts[subfield]),
+                            count,
                             self.stride_i,
                             self.stride_j,
                             control,
@@ -278,12 +306,21 @@ class _ThinLoop:
                         record_cmd=record,
                     )
                 )
-        candidate_count = max(int(np.sum(sizes)), 1)
+        count = threads(int(np.sum(self.capacities)))
         commands.append(
             wp.launch(
                 kernels.gather_candidates_kernel,
-                dim=candidate_count,
-                inputs=[cells, self.lists[parity], current, self.segment_starts, self.stride_i, self.stride_j, control],
+                dim=count,
+                inputs=[
+                    cells,
+                    self.lists[parity],
+                    current,
+                    self.segment_starts,
+                    self.stride_i,
+                    self.stride_j,
+                    control,
+                    count,
+                ],
                 outputs=[self.lists[1 - parity], following],
                 device=device,
                 record_cmd=record,
@@ -292,8 +329,8 @@ class _ThinLoop:
         commands.append(
             wp.launch(
                 kernels.reset_deleted_kernel,
-                dim=candidate_count,
-                inputs=[self.lists[parity], current, self.segment_starts, control],
+                dim=count,
+                inputs=[self.lists[parity], current, self.segment_starts, control, count],
                 outputs=[cells],
                 device=device,
                 record_cmd=record,
@@ -340,7 +377,7 @@ class _ThinLoop:
         parity = 0
         while True:
             for _ in range(check_every):
-                self._launch_iteration(parity, None)
+                self._launch_iteration(parity, self.thread_limit)
                 parity = 1 - parity
             if self.control.numpy()[kernels.CONTROL_ACTIVE] == 0:  # (synchronization point!) every check_every
                 return
@@ -349,8 +386,8 @@ class _ThinLoop:
         """The whole loop as one CUDA graph: ``wp.capture_while`` over two captured iterations (CUDA 12.4+)."""
 
         def body():
-            self._launch_iteration(0, None)
-            self._launch_iteration(1, None)
+            self._launch_iteration(0, self.thread_limit)
+            self._launch_iteration(1, self.thread_limit)
 
         with wp.ScopedCapture(device=self.device) as capture:
             wp.capture_while(self.control, body)

@@ -139,7 +139,7 @@ def build_skeleton_tree(
     t0 = time.perf_counter()
     _check_inputs(curve, solid, spur_ratio, min_spur_length, smooth_window)
     shape = curve.shape
-    lin = np.flatnonzero(np.asarray(curve.occupancy).reshape(-1))
+    lin = np.flatnonzero(np.asarray(curve.occupancy).reshape(-1) != 0)  # a bool mask: far faster than uint8
     if lin.size == 0:
         raise SkeletonError(
             "no skeleton voxels: the thinned curve grid is empty (the mesh may be thinner than one voxel, "
@@ -159,7 +159,8 @@ def build_skeleton_tree(
     if root is not None and lin[min(np.searchsorted(lin, root), lin.size - 1)] != root:
         raise InputError(f"root voxel {root} is not on the largest skeleton component; pick a voxel of the body")
     voxel_count = lin.size
-    voxel_thickness = _thickness_at(solid, ijk) * float(solid.voxel_size)
+    surface = _SolidSurface(solid)
+    voxel_thickness = _thickness_at(surface, ijk) * float(solid.voxel_size)
 
     # 2. merge junction clusters
     degree = np.bincount(eu, minlength=voxel_count) + np.bincount(ev, minlength=voxel_count)
@@ -217,7 +218,7 @@ def build_skeleton_tree(
     node_positions = _smooth_chains(node_positions, chains, smooth_window)
     if extend_ends:
         node_positions, parents, kinds, node_thickness = _extend_ends(
-            node_positions, parents, kinds, node_thickness, solid
+            node_positions, parents, kinds, node_thickness, solid, surface
         )
     segments = _segments(parents, kinds, node_positions)
 
@@ -305,39 +306,73 @@ def _largest_component(lin, ijk, eu, ev):
     return count - 1, lin[keep], ijk[keep], new[eu[edge_keep]], new[ev[edge_keep]]
 
 
-def _thickness_at(solid: VoxelGrid, ijk: np.ndarray) -> np.ndarray:
+# A k-d tree built without median balancing or node compaction: several times faster to build on
+# surface voxels (a regular lattice) and faster to query; the answers are the same exact distances.
+_FAST_KDTREE = {"leafsize": 32, "balanced_tree": False, "compact_nodes": False}
+
+
+class _SolidSurface:
+    """The two voxel layers on either side of a solid's surface, found once per tree.
+
+    ``outside`` (N, 3) int64: background voxels with an object face neighbour (in grid indices; they
+    may lie one layer outside the grid, where everything counts as background). ``inside`` (M, 3)
+    int64: object voxels with a background (or out-of-grid) face neighbour, and ``inside_linear`` (M,)
+    int64 their linear C-order indices into the grid, ascending. Both lists come in C order.
+    Only the solid's bounding box plus one layer is swept, once, with boolean shifts.
+    """
+
+    def __init__(self, solid: VoxelGrid):
+        self.occupancy = np.ascontiguousarray(solid.occupancy)
+        self.shape = np.array(self.occupancy.shape)
+        nonempty = [
+            np.flatnonzero(self.occupancy.any(axis=tuple(a for a in range(3) if a != axis))) for axis in range(3)
+        ]
+        if nonempty[0].size == 0:
+            self.outside = self.inside = np.zeros((0, 3), dtype=np.int64)
+            self.inside_linear = np.zeros(0, dtype=np.int64)
+            return
+        lo = np.array([idx[0] for idx in nonempty]) - 1
+        hi = np.array([idx[-1] for idx in nonempty]) + 2
+        crop_lo, crop_hi = np.maximum(lo, 0), np.minimum(hi, self.shape)
+        box = self.occupancy[tuple(slice(a, b) for a, b in zip(crop_lo, crop_hi, strict=True))] != 0
+        box = np.pad(box, list(zip(crop_lo - lo, hi - crop_hi, strict=True)))
+        touches = np.zeros_like(box)  # some face neighbour is object
+        enclosed = box.copy()  # object, and every face neighbour is object
+        for axis in range(3):
+            head = [slice(None)] * 3
+            tail = [slice(None)] * 3
+            head[axis], tail[axis] = slice(1, None), slice(None, -1)
+            touches[tuple(head)] |= box[tuple(tail)]
+            touches[tuple(tail)] |= box[tuple(head)]
+            enclosed[tuple(head)] &= box[tuple(tail)]
+            enclosed[tuple(tail)] &= box[tuple(head)]
+        # The box's outer layer is background, so no object voxel there can be enclosed.
+        self.outside = self._listed(touches & ~box, lo)  # may lie one layer outside the grid
+        self.inside = self._listed(box & ~enclosed, lo)
+        self.inside_linear = np.ravel_multi_index(self.inside.T, tuple(self.shape))
+
+    @staticmethod
+    def _listed(mask: np.ndarray, lo: np.ndarray) -> np.ndarray:
+        # flatnonzero + unravel is several times faster than argwhere on large masks; same C order.
+        return np.stack(np.unravel_index(np.flatnonzero(mask), mask.shape), axis=1) + lo
+
+def _thickness_at(surface: _SolidSurface, ijk: np.ndarray) -> np.ndarray:
     """Distance [voxels] from each voxel centre ``ijk`` (N, 3) to the nearest background voxel centre.
 
     The nearest background voxel of an object voxel always touches the object across a face (else a
-    step toward the object voxel would give a nearer background voxel), so a k-d tree of those
-    boundary voxels gives the exact Euclidean distance transform at the asked voxels without the
-    dense transform of the whole grid. The solid is cropped to its bounding box plus one layer,
-    which also makes voxels outside the grid count as background.
+    step toward the object voxel would give a nearer background voxel), so a k-d tree of
+    ``surface.outside`` gives the exact Euclidean distance transform at the asked voxels without the
+    dense transform of the whole grid; voxels outside the grid count as background.
     """
-    occupancy = np.asarray(solid.occupancy)
-    shape = np.array(occupancy.shape)
+    occupancy, shape = surface.occupancy, surface.shape
     out = np.zeros(len(ijk))
-    nonempty = [np.flatnonzero(occupancy.any(axis=tuple(a for a in range(3) if a != axis))) for axis in range(3)]
-    if nonempty[0].size == 0:
+    if len(surface.outside) == 0:
         return out
-    lo = np.array([idx[0] for idx in nonempty]) - 1
-    hi = np.array([idx[-1] for idx in nonempty]) + 2
-    crop_lo, crop_hi = np.maximum(lo, 0), np.minimum(hi, shape)
-    box = occupancy[tuple(slice(a, b) for a, b in zip(crop_lo, crop_hi, strict=True))] != 0
-    box = np.pad(box, list(zip(crop_lo - lo, hi - crop_hi, strict=True)))
-    touches = np.zeros_like(box)
-    for axis in range(3):
-        head = [slice(None)] * 3
-        tail = [slice(None)] * 3
-        head[axis], tail[axis] = slice(1, None), slice(None, -1)
-        touches[tuple(head)] |= box[tuple(tail)]
-        touches[tuple(tail)] |= box[tuple(head)]
-    boundary = np.argwhere(touches & ~box) + lo
     inside_grid = np.all((ijk >= 0) & (ijk < shape), axis=1)
     in_solid = np.zeros(len(ijk), dtype=bool)
     in_solid[inside_grid] = occupancy[tuple(ijk[inside_grid].T)] != 0
     if in_solid.any():
-        out[in_solid] = cKDTree(boundary).query(ijk[in_solid], workers=-1)[0]
+        out[in_solid] = cKDTree(surface.outside, **_FAST_KDTREE).query(ijk[in_solid], workers=-1)[0]
     return out
 
 
@@ -514,8 +549,8 @@ def _smooth_chains(positions: np.ndarray, chains: list[np.ndarray], window: int)
     return out
 
 
-def _region_boundary(occupancy, lo, hi, first_center, size, point, reach) -> np.ndarray:
-    """Box-local indices (N, 3) of the voxels on the boundary of solid ∩ ball(point, reach) in box [lo, hi).
+def _region_boundary(surface: _SolidSurface, lo, hi, first_center, size, point, reach) -> np.ndarray:
+    """Box-local indices (N, 3), C order, of the voxels on the boundary of solid ∩ ball(point, reach) ∩ box [lo, hi).
 
     :func:`_extend_ends` maximises a convex score (distance from the anchor plus distance along the
     limb) over that region. Along any grid line a convex function of a voxel inside the region is
@@ -525,21 +560,75 @@ def _region_boundary(occupancy, lo, hi, first_center, size, point, reach) -> np.
     of the end, farther from the anchor) then act on the boundary only, so where they reject the
     maximum the runner-up may differ from a search of the whole region (the posed benchmark's
     joint errors did not move by more than 0.03 % of height).
+
+    A region voxel is on the boundary when a face neighbour is not in the region: it is background
+    (the voxel is in ``surface.inside``), or outside the ball or the box (the voxel is on the ball's
+    shell). Both are found column by column without sweeping the box, in O(reach^2) work plus the
+    output. Along a k column the ball is one run of voxels (the squared distance along k, rounded,
+    is unimodal in k, and its rounded sum with the column's part is monotone in it). A voxel of the
+    run is on the shell when it ends the run or lies outside the run of one of the four neighbouring
+    columns, so each run splits into a low shell part, a middle and a high shell part: the boundary
+    is the object voxels of the shell parts and the ``surface.inside`` voxels of the middle, which a
+    binary search of their sorted linear indices yields. Every in-ball test is the same
+    floating-point expression that a dense test of the box evaluates, so the set is exactly the
+    dense definition's.
     """
-    box = occupancy[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] > 0
-    axes = [(first_center[a] + size * np.arange(hi[a] - lo[a]) - point[a]) ** 2 for a in range(3)]
-    region = box & ((axes[0][:, None, None] + axes[1][None, :, None] + axes[2][None, None, :]) <= reach * reach)
-    p = np.pad(region, 1)
-    interior = (
-        region
-        & p[:-2, 1:-1, 1:-1]
-        & p[2:, 1:-1, 1:-1]
-        & p[1:-1, :-2, 1:-1]
-        & p[1:-1, 2:, 1:-1]
-        & p[1:-1, 1:-1, :-2]
-        & p[1:-1, 1:-1, 2:]
-    )
-    return np.argwhere(region & ~interior)
+    occupancy, shape = surface.occupancy, surface.shape
+    lo, hi = np.asarray(lo, dtype=np.int64), np.asarray(hi, dtype=np.int64)
+    n = hi - lo
+    axes = [(first_center[a] + size * np.arange(n[a]) - point[a]) ** 2 for a in range(3)]
+    limit = reach * reach
+    column = axes[0][:, None] + axes[1][None, :]  # the same sum, in the same order, as a dense test
+    depth = axes[2]
+    nearest = int(np.argmin(depth))
+
+    def in_ball(k):
+        return column + depth[np.clip(k, 0, n[2] - 1)] <= limit
+
+    # In-ball run [first, last] of every column: the real-valued solution, then exact unit steps.
+    centre = (point[2] - first_center[2]) / size
+    half = np.sqrt(np.maximum(limit - column, 0.0)) / size
+    first = np.clip(np.ceil(centre - half), 0, nearest).astype(np.int64)
+    last = np.clip(np.floor(centre + half), nearest, n[2] - 1).astype(np.int64)
+    while True:
+        down = (first > 0) & in_ball(first - 1)
+        up = ~down & (first <= nearest) & ~in_ball(first)
+        if not (down.any() or up.any()):
+            break
+        first = first - down + up
+    while True:
+        up = (last < n[2] - 1) & in_ball(last + 1)
+        down = ~up & (last >= nearest) & ~in_ball(last)
+        if not (down.any() or up.any()):
+            break
+        last = last + up - down
+    empty = ~in_ball(np.full(column.shape, nearest))
+    first = np.where(empty, n[2], first)
+    last = np.where(empty, -1, last)
+
+    # The four face-neighbour columns' runs (outside the box: empty), intersected.
+    pf = np.pad(first, 1, constant_values=n[2])
+    pl = np.pad(last, 1, constant_values=-1)
+    common_first = np.maximum.reduce([pf[:-2, 1:-1], pf[2:, 1:-1], pf[1:-1, :-2], pf[1:-1, 2:]])
+    common_last = np.minimum.reduce([pl[:-2, 1:-1], pl[2:, 1:-1], pl[1:-1, :-2], pl[1:-1, 2:]])
+
+    ii, jj = np.nonzero(first <= last)  # C order
+    first, last = first[ii, jj], last[ii, jj]
+    low_end = np.maximum(first, np.minimum(last, common_first[ii, jj] - 1))
+    high_start = np.maximum(low_end + 1, np.minimum(last, np.maximum(first, common_last[ii, jj] + 1)))
+    base = ((ii + lo[0]) * shape[1] + (jj + lo[1])) * shape[2] + lo[2]  # linear index of k = 0 in the box
+    # Per column, three consecutive segments of linear indices: low shell, middle, high shell.
+    middle_from = np.searchsorted(surface.inside_linear, base + low_end + 1)
+    middle_to = np.searchsorted(surface.inside_linear, base + high_start)
+    starts = np.stack([base + first, middle_from, base + high_start], axis=1).ravel()
+    counts = np.stack([low_end - first + 1, middle_to - middle_from, last - high_start + 1], axis=1).ravel()
+    gathered = np.tile([False, True, False], len(ii))
+    step = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    source = np.repeat(starts, counts) + step
+    from_inside = np.repeat(gathered, counts)
+    linear = np.where(from_inside, surface.inside_linear[np.where(from_inside, source, 0)], source)
+    linear = linear[from_inside | (occupancy.reshape(-1)[np.where(from_inside, 0, linear)] != 0)]
+    return np.stack(np.unravel_index(linear, tuple(shape)), axis=1) - lo
 
 
 def _extend_ends(
@@ -548,6 +637,7 @@ def _extend_ends(
     kinds,
     thickness,
     solid: VoxelGrid,
+    surface: _SolidSurface,
     *,
     window_voxels=6.0,
     window_thickness=2.0,
@@ -598,7 +688,7 @@ def _extend_ends(
         hi = np.minimum(solid.indices((positions[end] + reach)[None])[0] + 1, shape)
         if np.any(hi <= lo):
             continue
-        local = _region_boundary(occupancy, lo, hi, solid.centers(lo[None])[0], size, positions[end], reach) + lo
+        local = _region_boundary(surface, lo, hi, solid.centers(lo[None])[0], size, positions[end], reach) + lo
         centers = solid.centers(local)
         offsets = centers - positions[end]
         distance = np.linalg.norm(offsets, axis=1)
@@ -610,7 +700,10 @@ def _extend_ends(
         if not keep.any():
             continue
         target = None
-        for i in np.flatnonzero(keep)[np.argsort(-score[keep], kind="stable")][:16]:
+        kept = np.flatnonzero(keep)
+        if kept.size > 16:  # the 16 best in stable order need only the candidates tied with the 16th or better
+            kept = kept[-score[kept] <= np.partition(-score[kept], 15)[15]]
+        for i in kept[np.argsort(-score[kept], kind="stable")][:16]:
             samples = positions[end] + np.linspace(0.0, 1.0, int(distance[i] / (0.5 * size)) + 2)[:, None] * offsets[i]
             ijk = solid.indices(samples)
             if np.all((ijk >= 0) & (ijk < shape)) and np.all(occupancy[tuple(ijk.T)] > 0):

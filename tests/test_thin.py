@@ -452,14 +452,17 @@ def test_rejects_non_grid():
 # --- device-resident loop -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("check_every", [1, 3, 8])
-def test_bounded_loop_matches_exact_loop(check_every):
-    """Give the same curve and stats with capacity-sized launches and rare status reads as with exact launches."""
+@pytest.mark.parametrize(("check_every", "max_threads"), [(1, None), (3, None), (8, None), (1, 1), (3, 7), (8, 64)])
+def test_bounded_loop_matches_exact_loop(check_every, max_threads):
+    """Give the same curve and stats with fixed-size grid-stride launches (capacity-sized, or capped so one
+    thread walks many entries) and rare status reads as with exact launches."""
     rng = np.random.default_rng(11)
     for solid in [random_blobs(rng) for _ in range(4)] + [random_noise(rng) for _ in range(2)]:
         occupancy = wp.array(solid.astype(np.uint8), dtype=wp.uint8, device="cpu")
         exact, exact_stats = thin_device(occupancy, loop="exact")
-        bounded, bounded_stats = thin_device(occupancy, loop="bounded", check_every=check_every)
+        bounded, bounded_stats = thin_device(
+            occupancy, loop="bounded", check_every=check_every, max_threads=max_threads
+        )
         np.testing.assert_array_equal(exact.numpy(), bounded.numpy())
         assert (exact_stats.iterations, exact_stats.deleted_count) == (
             bounded_stats.iterations,
@@ -491,10 +494,16 @@ def test_thin_device_keeps_the_input_and_matches_thin_voxels():
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"check_every": 0}, "check_every"), ({"loop": "fast"}, "loop"), ({"loop": "graph"}, "graph")],
+    [
+        ({"check_every": 0}, "check_every"),
+        ({"loop": "fast"}, "loop"),
+        ({"loop": "graph"}, "graph"),
+        ({"max_threads": 0}, "max_threads"),
+        ({"max_threads": 2.5}, "max_threads"),
+    ],
 )
 def test_thin_device_rejects_bad_options(kwargs, match):
-    """Reject a bad check_every, an unknown loop, and a graph loop on the CPU."""
+    """Reject a bad check_every, an unknown loop, a graph loop on the CPU, and a bad thread limit."""
     occupancy = wp.array(np.ones((3, 3, 3), np.uint8), dtype=wp.uint8, device="cpu")
     with pytest.raises(InputError, match=match):
         thin_device(occupancy, **kwargs)
@@ -510,16 +519,20 @@ def test_thin_device_rejects_a_numpy_array():
 
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
-@pytest.mark.parametrize("loop", ["bounded", "graph"])
-def test_cuda_loops_match_cpu(loop):
-    """Give the CPU's curve and stats with each CUDA loop (graph where conditional nodes exist)."""
+@pytest.mark.parametrize(("loop", "max_threads"), [("bounded", None), ("graph", None), ("graph", 97)])
+def test_cuda_loops_match_cpu(loop, max_threads):
+    """Give the CPU's curve and stats with each CUDA loop (graph where conditional nodes exist), with the
+    default thread limit and with one small enough that every thread walks many entries."""
     if loop == "graph" and not wp.is_conditional_graph_supported():
         pytest.skip("CUDA conditional graph nodes unavailable")
     rng = np.random.default_rng(12)
     for solid in [random_blobs(rng) for _ in range(5)]:
         cpu, cpu_stats = thin_device(wp.array(solid.astype(np.uint8), dtype=wp.uint8, device="cpu"))
         cuda, cuda_stats = thin_device(
-            wp.array(solid.astype(np.uint8), dtype=wp.uint8, device="cuda:0"), loop=loop, check_every=3
+            wp.array(solid.astype(np.uint8), dtype=wp.uint8, device="cuda:0"),
+            loop=loop,
+            check_every=3,
+            max_threads=max_threads,
         )
         np.testing.assert_array_equal(cpu.numpy(), cuda.numpy())
         assert (cpu_stats.iterations, cpu_stats.deleted_count) == (cuda_stats.iterations, cuda_stats.deleted_count)

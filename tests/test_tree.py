@@ -393,29 +393,59 @@ def test_end_extension_reaches_the_surface():
     assert len(extended.end_nodes) == len(plain.end_nodes)
 
 
-def test_region_boundary_is_the_solid_ball_boundary():
-    """The end-extension search set: voxels of solid ∩ ball with a face neighbour outside it (brute force)."""
-    from rigwarp.tree import _region_boundary
+def _dense_region_boundary(occupancy, lo, hi, first_center, size, point, reach):
+    """The search set by its definition, over the whole box (the reference for the sparse search)."""
+    box = occupancy[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] > 0
+    axes = [(first_center[a] + size * np.arange(hi[a] - lo[a]) - point[a]) ** 2 for a in range(3)]
+    region = box & ((axes[0][:, None, None] + axes[1][None, :, None] + axes[2][None, None, :]) <= reach * reach)
+    interior = ndimage.binary_erosion(region, structure=ndimage.generate_binary_structure(3, 1), border_value=0)
+    return np.argwhere(region & ~interior)
 
-    rng = np.random.default_rng(3)
-    occupancy = (rng.random((14, 12, 10)) < 0.7).astype(np.uint8)
-    lo, hi = np.array([2, 1, 0]), np.array([13, 12, 9])
-    size, origin = 0.5, np.array([1.0, -2.0, 0.5])
-    point, reach = np.array([4.0, 1.0, 2.5]), 2.2
-    found = {
-        tuple(v) for v in (_region_boundary(occupancy, lo, hi, origin + (lo + 0.5) * size, size, point, reach) + lo)
-    }
 
-    def inside(ijk):
-        ijk = np.asarray(ijk)
-        if np.any(ijk < lo) or np.any(ijk >= hi) or not occupancy[tuple(ijk)]:
-            return False
-        return np.linalg.norm(origin + (ijk + 0.5) * size - point) <= reach
+@pytest.mark.parametrize("seed", range(8))
+def test_region_boundary_is_the_solid_ball_boundary(seed):
+    """The end-extension search set: voxels of solid ∩ ball ∩ box with a face neighbour outside it, in C
+    order, the same as a dense sweep of the box finds; balls inside the grid, clipped by its faces and by
+    a box smaller than the ball, on solids of random noise and of a sphere."""
+    from rigwarp.tree import _region_boundary, _SolidSurface
 
-    expected = set()
-    for ijk in np.ndindex(*occupancy.shape):
-        if inside(ijk):
-            steps = [np.eye(3, dtype=int)[a] * s for a in range(3) for s in (-1, 1)]
-            if not all(inside(np.array(ijk) + d) for d in steps):
-                expected.add(ijk)
-    assert found == expected and found
+    rng = np.random.default_rng(seed)
+    shape = tuple(rng.integers(8, 24, size=3))
+    if seed % 2:
+        occupancy = (rng.random(shape) < 0.7).astype(np.uint8)
+    else:
+        ii, jj, kk = np.indices(shape)
+        centre = np.array(shape) * rng.uniform(0.3, 0.7, size=3)
+        occupancy = ((ii - centre[0]) ** 2 + (jj - centre[1]) ** 2 + (kk - centre[2]) ** 2 <= 30).astype(np.uint8)
+    size, origin = rng.uniform(0.2, 1.5), rng.normal(size=3)
+    surface = _SolidSurface(VoxelGrid(occupancy, origin, size))
+    for _ in range(12):
+        point = origin + rng.uniform(-1, np.array(shape) + 1) * size
+        reach = rng.uniform(0.5, 9.0) * size
+        lo = np.maximum(np.floor((point - reach - origin) / size).astype(int), 0)
+        hi = np.minimum(np.floor((point + reach - origin) / size).astype(int) + 1, shape)
+        if rng.random() < 0.3:  # a box that clips the ball
+            lo = np.minimum(lo + rng.integers(0, 3, size=3), hi - 1)
+        if np.any(hi <= lo):
+            continue
+        first_center = origin + (lo + 0.5) * size
+        found = _region_boundary(surface, lo, hi, first_center, size, point, reach)
+        expected = _dense_region_boundary(occupancy, lo, hi, first_center, size, point, reach)
+        np.testing.assert_array_equal(found, expected.reshape(-1, 3))
+
+
+def test_solid_surface_layers():
+    """The two layers beside a solid's surface: background voxels touching it across a face (also outside
+    the grid) and object voxels with a background face neighbour (the grid's faces count as background)."""
+    from rigwarp.tree import _SolidSurface
+
+    occupancy = (np.random.default_rng(4).random((9, 7, 8)) < 0.6).astype(np.uint8)
+    surface = _SolidSurface(VoxelGrid(occupancy, np.zeros(3), 1.0))
+    padded = np.pad(occupancy > 0, 1)
+    face = ndimage.generate_binary_structure(3, 1)
+    outside = np.argwhere(ndimage.binary_dilation(padded, face) & ~padded) - 1
+    inside = np.argwhere(padded & ~ndimage.binary_erosion(padded, face, border_value=0)) - 1
+    np.testing.assert_array_equal(surface.outside, outside)
+    np.testing.assert_array_equal(surface.inside, inside)
+    empty = _SolidSurface(VoxelGrid(np.zeros((3, 3, 3), np.uint8), np.zeros(3), 1.0))
+    assert empty.outside.shape == empty.inside.shape == (0, 3)
