@@ -302,7 +302,7 @@ def gather_entry(
     next_candidates: wp.array[wp.int32],
     status: wp.array[wp.int32],
 ):
-    """What one list entry (voxel ``index`` of ``subfield``) puts in the next lists; see :func:`gather_candidates_kernel`."""
+    """What list entry ``index`` (of ``subfield``) adds to the next lists; see :func:`gather_candidates_kernel`."""
     value = occupancy[index]
     if value == OBJECT:
         append_if_deletable_later(

@@ -254,7 +254,18 @@ class _ThinLoop:
     """The thinning iterations over device buffers, driven in one of three ways (see :func:`thin_device`)."""
 
     def __init__(
-        self, cells, lists, statuses, control, segment_starts, starts, capacities, stride_i, stride_j, thread_limit, device
+        self,
+        cells,
+        lists,
+        statuses,
+        control,
+        segment_starts,
+        starts,
+        capacities,
+        stride_i,
+        stride_j,
+        thread_limit,
+        device,
     ):
         self.cells, self.lists, self.statuses, self.control = cells, lists, statuses, control
         self.segment_starts, self.starts, self.capacities = segment_starts, starts, capacities

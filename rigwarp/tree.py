@@ -356,6 +356,7 @@ class _SolidSurface:
         # flatnonzero + unravel is several times faster than argwhere on large masks; same C order.
         return np.stack(np.unravel_index(np.flatnonzero(mask), mask.shape), axis=1) + lo
 
+
 def _thickness_at(surface: _SolidSurface, ijk: np.ndarray) -> np.ndarray:
     """Distance [voxels] from each voxel centre ``ijk`` (N, 3) to the nearest background voxel centre.
 
