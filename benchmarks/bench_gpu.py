@@ -65,7 +65,7 @@ GPU_MAX_VOXELS = 800**3
 
 
 def _resident(mesh, size: float, device: str, loop: str):
-    """Voxelize and thin on ``device`` with the occupancy kept there; (solid, curve) read back at the end."""
+    """Voxelize and thin on ``device`` with the occupancy kept there: (solid, curve) on the device, synchronized."""
     import warp as wp
 
     from rigwarp.thin import thin_device
@@ -75,7 +75,8 @@ def _resident(mesh, size: float, device: str, loop: str):
         warnings.simplefilter("ignore")
         occupancy, _, _ = voxelize_mesh_device(mesh, voxel_size=size, max_voxels=GPU_MAX_VOXELS, device=device)
     curve, _ = thin_device(occupancy, loop=loop if wp.get_device(device).is_cuda else "exact", device=device)
-    return occupancy.numpy(), curve.numpy()
+    wp.synchronize_device(device)
+    return occupancy, curve
 
 
 def _loop_name(device: str) -> str:
@@ -102,6 +103,7 @@ def measure(
     """
     import warp as wp
 
+    from rigwarp.device import to_host
     from rigwarp.mesh_io import as_mesh
     from rigwarp.pipeline import rig_to_usd
     from rigwarp.scenes.mannequin import DEMO_BVH_PATH, build_mannequin, load_demo_limbs
@@ -149,8 +151,16 @@ def measure(
                 t_thin, (curve, stats) = _best(lambda: thin_voxels_with_stats(solid, device=cuda), repeat)
                 t_tree, tree = _best(lambda: build_skeleton_tree(curve, solid), 1)
                 # Device-resident voxelize + thin: nothing of grid size crosses to the host in between.
-                t_res, (res_solid, res_curve) = _best(lambda: _resident(mesh, size, cuda, "auto"), repeat)
-                t_bounded, (_, bounded_curve) = _best(lambda: _resident(mesh, size, cuda, "bounded"), repeat)
+                t_res, (solid_dev, curve_dev) = _best(lambda: _resident(mesh, size, cuda, "auto"), repeat)
+                t_read, (res_solid, res_curve) = _best(lambda: (to_host(solid_dev), to_host(curve_dev)), repeat)
+                # The pipeline's tree: voxel lists made on the device, from the grids still there.
+                t_tree_dev, tree_dev = _best(
+                    lambda: build_skeleton_tree(curve, solid, curve_device=curve_dev, solid_device=solid_dev), 1
+                )
+                solid_dev = curve_dev = None  # free the grids before the next run
+                t_bounded, (_, bounded_dev) = _best(lambda: _resident(mesh, size, cuda, "bounded"), repeat)
+                bounded_curve = bounded_dev.numpy()
+                bounded_dev = None
                 row.update(
                     grid=list(solid.shape),
                     solid_voxels=solid.voxel_count,
@@ -158,6 +168,7 @@ def measure(
                     cuda_voxelize=t_vox,
                     cuda_thin=t_thin,
                     cuda_resident_vox_thin=t_res,
+                    cuda_read_back=t_read,
                     cuda_resident_bounded=t_bounded,
                     thin_loop=_loop_name(cuda),
                     same_resident=bool(
@@ -165,6 +176,11 @@ def measure(
                     ),
                     same_bounded=bool(np.array_equal(bounded_curve, curve.occupancy)),
                     tree=t_tree,
+                    tree_device_lists=t_tree_dev,
+                    same_tree_device_lists=bool(
+                        np.array_equal(tree.parents, tree_dev.parents)
+                        and np.array_equal(tree.positions, tree_dev.positions)
+                    ),
                     ends=len(tree.end_nodes),
                 )
                 if np.prod(solid.shape) <= cpu_max_voxels:
@@ -312,7 +328,7 @@ def usd_index_save_seconds(faces: np.ndarray, path: str) -> dict:
 
 def _same(r: dict) -> str:
     """'yes' when CPU and CUDA (and the resident and bounded-loop CUDA runs) agreed; 'n/a' without a CPU twin."""
-    cuda_paths = r.get("same_resident", True) and r.get("same_bounded", True)
+    cuda_paths = r.get("same_resident", True) and r.get("same_bounded", True) and r.get("same_tree_device_lists", True)
     if "same_curve" not in r:
         return "n/a (CPU twin skipped)" if cuda_paths else "NO (CUDA paths differ)"
     return "yes" if r["same_solid"] and r["same_curve"] and r["same_tree"] and cuda_paths else "NO"
@@ -329,16 +345,17 @@ def write_section(results: dict) -> None:
             )
             continue
         cpu_vt = r.get("cpu_voxelize", float("nan")) + r.get("cpu_thin", float("nan"))
-        gpu_vt = r.get("cuda_resident_vox_thin", r["cuda_voxelize"] + r["cuda_thin"])
+        gpu_vt = r["cuda_resident_vox_thin"]
         rows.append(
             [
                 r["mesh"],
                 r["tris"],
                 100 * r["size"],
                 "x".join(map(str, r["grid"])),
-                1000 * r["cuda_voxelize"],
-                1000 * r["cuda_thin"],
+                r["iterations"],
                 1000 * gpu_vt,
+                1000 * r.get("cuda_read_back", float("nan")),
+                1000 * r.get("tree_device_lists", float("nan")),
                 1000 * r["tree"],
                 1000 * cpu_vt,
                 cpu_vt / gpu_vt,
@@ -352,10 +369,11 @@ def write_section(results: dict) -> None:
         "tris",
         "size %",
         "grid",
-        "voxelize ms",
-        "thin ms",
-        "vox+thin ms (resident)",
-        "tree ms (host)",
+        "thin iterations",
+        "vox+thin ms (GPU)",
+        "read back ms",
+        "tree ms (GPU lists)",
+        "tree ms (host lists)",
         "CPU vox+thin ms",
         "CPU/GPU",
         "CPU == CUDA",
@@ -366,9 +384,13 @@ def write_section(results: dict) -> None:
         "## GPU (`benchmarks/bench_gpu.py`)\n\n"
         f"Device: {results['gpu']} (Warp {results['warp']}), host `{results['machine']}`; CPU columns are "
         "Warp's one-threaded CPU backend on that host, same run. Warm, best of the repeats. "
-        "vox+thin (resident) is `voxelize_mesh_device` + `thin_device` with the occupancy kept on the GPU "
-        "and read back once; CPU == CUDA also checks that run and the host-driven bounded thinning loop.\n\n"
-        + markdown_table(header, rows)
+        "vox+thin (GPU) is `voxelize_mesh_device` + `thin_device` with the occupancy kept on the GPU, timed "
+        "to a device synchronization; read back is copying the solid and the curve to the host "
+        "(`rigwarp.device.to_host`, as the pipeline does for the tree). tree (GPU lists) is the pipeline's "
+        "tree: the curve voxels and the solid's surface layers listed on the GPU "
+        "(`rigwarp.voxel_lists`), the rest on the host; tree (host lists) lists them with numpy. "
+        "CPU == CUDA also checks the resident run, the host-driven bounded thinning loop and the two "
+        "trees.\n\n" + markdown_table(header, rows)
     )
     if results["skin"]:
         skin_rows = [

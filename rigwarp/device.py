@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import warnings
 
+import numpy as np
 import warp as wp
 
 from .errors import InputError
 
-__all__ = ["resolve_device"]
+__all__ = ["resolve_device", "to_host"]
 
 
 def resolve_device(device: wp.DeviceLike = None, *, strict: bool = False) -> wp.Device:
@@ -35,3 +36,8 @@ def resolve_device(device: wp.DeviceLike = None, *, strict: bool = False) -> wp.
         return wp.get_device(device)
     except (RuntimeError, ValueError) as exc:
         raise InputError(f"unknown device {device!r}: use 'cpu', 'cuda' or 'cuda:N' ({exc})") from None
+
+
+def to_host(array: wp.array) -> np.ndarray:
+    """A Warp array's contents as a numpy array on the host (a view of the same memory on the CPU)."""
+    return array.numpy()

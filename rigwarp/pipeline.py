@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .device import resolve_device
+from .device import resolve_device, to_host
 from .diagnose import check_pipeline_memory, check_usable_ends
 from .fit import LimbPick, fit
 from .gltf import GLTF_SUFFIXES, write_gltf
@@ -101,9 +101,10 @@ def _extract(mesh, voxel_size, voxel_length, inside, max_voxels, device, on_stag
         device=device,
     )
     curve_device, _ = stages.run("thin", thin_device, occupancy, device=device)
-    solid = VoxelGrid(occupancy.numpy(), origin, length)
-    curve = VoxelGrid(curve_device.numpy(), origin.copy(), length)
-    skeleton = stages.run("tree", build_skeleton_tree, curve, solid)
+    solid = VoxelGrid(to_host(occupancy), origin, length)
+    curve = VoxelGrid(to_host(curve_device), origin.copy(), length)
+    # The tree's voxel lists are made on the device, from the grids still there.
+    skeleton = stages.run("tree", build_skeleton_tree, curve, solid, curve_device=curve_device, solid_device=occupancy)
     skeleton.timings.update(stages.timings)
     return skeleton, occupancy
 

@@ -91,11 +91,12 @@ def retarget_motion(
     scale = _leg_scale(rig)
     if ground is None:
         solid = rig.geometric.solid if rig.geometric is not None else None
-        ground = (
-            float(solid.centers(np.argwhere(solid.occupancy))[:, up].min()) - 0.5 * solid.voxel_size
-            if solid is not None and solid.voxel_count
-            else float(rig.positions[:, up].min())
-        )
+        if solid is not None and solid.voxel_count:
+            # The lowest solid layer along the up axis, without listing every voxel of a fine grid.
+            layers = np.asarray(solid.occupancy).any(axis=tuple(a for a in range(3) if a != up))
+            ground = float(solid.origin[up]) + float(np.argmax(layers)) * solid.voxel_size
+        else:
+            ground = float(rig.positions[:, up].min())
     for r in roots:
         source = motion.translations[frames, r]
         anchored = rig.bind_transforms[r, :3, 3] + scale * (source - motion.translations[first, r])

@@ -1,8 +1,9 @@
 """Walk a thinned curve voxel grid into a rooted n-ary tree: :func:`build_skeleton_tree`.
 
-Pure numpy/scipy (no Warp): the curve has few voxels (typically 1e3 to 1e5) even when the grid is
-512^3, so everything here works on voxel lists, never on dense sweeps of the curve grid. The only
-dense work is on the solid grid, cropped to its bounding box, to find its boundary for thickness.
+numpy/scipy: the curve has few voxels (typically 1e3 to 1e5) even when the grid is 512^3, so
+everything here works on voxel lists. The only dense work, listing the curve voxels and the two
+layers of the solid's surface (for thickness and for the end extension), is done once by
+:mod:`rigwarp.voxel_lists`, on the device where the grids live when they are given there.
 """
 
 from __future__ import annotations
@@ -13,11 +14,13 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
+import warp as wp
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from rigwarp.errors import InputError, SkeletonError
 from rigwarp.types import GeometricSkeleton, NodeKind, Segment, VoxelGrid
+from rigwarp.voxel_lists import object_voxels, surface_layers
 
 __all__ = ["build_skeleton_tree"]
 
@@ -56,6 +59,8 @@ def build_skeleton_tree(
     smooth_window: int = 5,
     root: int | None = None,
     extend_ends: bool = True,
+    curve_device: wp.array | None = None,
+    solid_device: wp.array | None = None,
 ) -> GeometricSkeleton:
     """Turn a one-voxel-wide curve skeleton into a rooted tree of end, flow and connection nodes.
 
@@ -121,6 +126,10 @@ def build_skeleton_tree(
         extend_ends: Extend end nodes to the surface (step 7).
         root: Optional start voxel as a linear C-order index into ``curve.occupancy``
             (``np.ravel_multi_index(ijk, curve.shape)``); it must be a curve voxel of the kept component.
+        curve_device, solid_device: The same two grids still on a device (e.g. from
+            :func:`rigwarp.thin.thin_device`), (nx, ny, nz) uint8 Warp arrays. On a CUDA device their
+            voxel lists are made there and only the lists cross to the host (the dense host grids are
+            then read only at the few voxels the tree looks up); the tree is the same either way.
 
     Returns:
         The tree. ``positions`` (N, 3) float64 mesh units; ``parents`` (N,) int64; ``kinds`` (N,) int8
@@ -139,7 +148,9 @@ def build_skeleton_tree(
     t0 = time.perf_counter()
     _check_inputs(curve, solid, spur_ratio, min_spur_length, smooth_window)
     shape = curve.shape
-    lin = np.flatnonzero(np.asarray(curve.occupancy).reshape(-1) != 0)  # a bool mask: far faster than uint8
+    _check_device_grid("curve_device", curve_device, curve.shape)
+    _check_device_grid("solid_device", solid_device, solid.shape)
+    lin = object_voxels(curve.occupancy if curve_device is None else curve_device)
     if lin.size == 0:
         raise SkeletonError(
             "no skeleton voxels: the thinned curve grid is empty (the mesh may be thinner than one voxel, "
@@ -159,7 +170,7 @@ def build_skeleton_tree(
     if root is not None and lin[min(np.searchsorted(lin, root), lin.size - 1)] != root:
         raise InputError(f"root voxel {root} is not on the largest skeleton component; pick a voxel of the body")
     voxel_count = lin.size
-    surface = _SolidSurface(solid)
+    surface = _SolidSurface(solid, solid_device)
     voxel_thickness = _thickness_at(surface, ijk) * float(solid.voxel_size)
 
     # 2. merge junction clusters
@@ -258,6 +269,18 @@ def _check_inputs(curve, solid, spur_ratio, min_spur_length, smooth_window) -> N
         raise InputError(f"smooth_window must be a non-negative integer number of nodes, got {smooth_window}")
 
 
+def _check_device_grid(name: str, grid, shape) -> None:
+    if grid is None:
+        return
+    if not isinstance(grid, wp.array) or grid.ndim != 3 or grid.dtype != wp.uint8 or tuple(grid.shape) != shape:
+        found = (
+            f"shape {tuple(grid.shape)}, {wp.types.type_repr(grid.dtype)}"
+            if isinstance(grid, wp.array)
+            else type(grid).__name__
+        )
+        raise InputError(f"{name} must be the grid's (nx, ny, nz) = {shape} uint8 Warp array, got {found}")
+
+
 def _lookup(lin: np.ndarray, query: np.ndarray) -> np.ndarray:
     """Position of each ``query`` linear index in the sorted ``lin``, or -1 where absent."""
     pos = np.minimum(np.searchsorted(lin, query), lin.size - 1)
@@ -312,49 +335,22 @@ _FAST_KDTREE = {"leafsize": 32, "balanced_tree": False, "compact_nodes": False}
 
 
 class _SolidSurface:
-    """The two voxel layers on either side of a solid's surface, found once per tree.
+    """A solid's occupancy on the host with the two voxel layers of its surface, found once per tree.
 
-    ``outside`` (N, 3) int64: background voxels with an object face neighbour (in grid indices; they
+    ``outside`` (N, 3) int64: background voxels with an object face neighbour (grid indices; they
     may lie one layer outside the grid, where everything counts as background). ``inside`` (M, 3)
-    int64: object voxels with a background (or out-of-grid) face neighbour, and ``inside_linear`` (M,)
-    int64 their linear C-order indices into the grid, ascending. Both lists come in C order.
-    Only the solid's bounding box plus one layer is swept, once, with boolean shifts.
+    int64: object voxels with a background (or out-of-grid) face neighbour, and ``inside_linear``
+    (M,) int64 their linear C-order indices into the grid, ascending. See
+    :func:`rigwarp.voxel_lists.surface_layers`.
     """
 
-    def __init__(self, solid: VoxelGrid):
+    def __init__(self, solid: VoxelGrid, device_occupancy=None):
         self.occupancy = np.ascontiguousarray(solid.occupancy)
         self.shape = np.array(self.occupancy.shape)
-        nonempty = [
-            np.flatnonzero(self.occupancy.any(axis=tuple(a for a in range(3) if a != axis))) for axis in range(3)
-        ]
-        if nonempty[0].size == 0:
-            self.outside = self.inside = np.zeros((0, 3), dtype=np.int64)
-            self.inside_linear = np.zeros(0, dtype=np.int64)
-            return
-        lo = np.array([idx[0] for idx in nonempty]) - 1
-        hi = np.array([idx[-1] for idx in nonempty]) + 2
-        crop_lo, crop_hi = np.maximum(lo, 0), np.minimum(hi, self.shape)
-        box = self.occupancy[tuple(slice(a, b) for a, b in zip(crop_lo, crop_hi, strict=True))] != 0
-        box = np.pad(box, list(zip(crop_lo - lo, hi - crop_hi, strict=True)))
-        touches = np.zeros_like(box)  # some face neighbour is object
-        enclosed = box.copy()  # object, and every face neighbour is object
-        for axis in range(3):
-            head = [slice(None)] * 3
-            tail = [slice(None)] * 3
-            head[axis], tail[axis] = slice(1, None), slice(None, -1)
-            touches[tuple(head)] |= box[tuple(tail)]
-            touches[tuple(tail)] |= box[tuple(head)]
-            enclosed[tuple(head)] &= box[tuple(tail)]
-            enclosed[tuple(tail)] &= box[tuple(head)]
-        # The box's outer layer is background, so no object voxel there can be enclosed.
-        self.outside = self._listed(touches & ~box, lo)  # may lie one layer outside the grid
-        self.inside = self._listed(box & ~enclosed, lo)
-        self.inside_linear = np.ravel_multi_index(self.inside.T, tuple(self.shape))
-
-    @staticmethod
-    def _listed(mask: np.ndarray, lo: np.ndarray) -> np.ndarray:
-        # flatnonzero + unravel is several times faster than argwhere on large masks; same C order.
-        return np.stack(np.unravel_index(np.flatnonzero(mask), mask.shape), axis=1) + lo
+        self.outside, self.inside = surface_layers(self.occupancy if device_occupancy is None else device_occupancy)
+        self.inside_linear = (
+            np.ravel_multi_index(self.inside.T, tuple(self.shape)) if len(self.inside) else self.inside[:, 0]
+        )
 
 
 def _thickness_at(surface: _SolidSurface, ijk: np.ndarray) -> np.ndarray:

@@ -21,9 +21,10 @@ KERNEL_MODULES = (
     "rigwarp.kernels.topology",
     "rigwarp.kernels.voxelize",
     "rigwarp.kernels.thin",
+    "rigwarp.kernels.surface",
     "rigwarp.kernels.skin",
 )
-CUDA_ONLY_MODULES = ("rigwarp.kernels.topology",)
+CUDA_ONLY_MODULES = ("rigwarp.kernels.topology", "rigwarp.kernels.surface")
 """Modules only CUDA runs use (on the CPU, numpy does their job faster than one Warp thread)."""
 
 
