@@ -79,6 +79,14 @@ def _resident(mesh, size: float, device: str, loop: str):
     return occupancy, curve
 
 
+def _read_back(solid, curve):
+    """The grids on the host as the pipeline gets them: the solid copied, the curve rebuilt from its voxel list."""
+    from rigwarp.device import to_host
+    from rigwarp.voxel_lists import grid_from_voxels, object_voxels
+
+    return to_host(solid), grid_from_voxels(object_voxels(curve), curve.shape)
+
+
 def _loop_name(device: str) -> str:
     import warp as wp
 
@@ -103,7 +111,6 @@ def measure(
     """
     import warp as wp
 
-    from rigwarp.device import to_host
     from rigwarp.mesh_io import as_mesh
     from rigwarp.pipeline import rig_to_usd
     from rigwarp.scenes.mannequin import DEMO_BVH_PATH, build_mannequin, load_demo_limbs
@@ -152,7 +159,7 @@ def measure(
                 t_tree, tree = _best(lambda: build_skeleton_tree(curve, solid), 1)
                 # Device-resident voxelize + thin: nothing of grid size crosses to the host in between.
                 t_res, (solid_dev, curve_dev) = _best(lambda: _resident(mesh, size, cuda, "auto"), repeat)
-                t_read, (res_solid, res_curve) = _best(lambda: (to_host(solid_dev), to_host(curve_dev)), repeat)
+                t_read, (res_solid, res_curve) = _best(lambda: _read_back(solid_dev, curve_dev), repeat)
                 # The pipeline's tree: voxel lists made on the device, from the grids still there.
                 t_tree_dev, tree_dev = _best(
                     lambda: build_skeleton_tree(curve, solid, curve_device=curve_dev, solid_device=solid_dev), 1
@@ -385,8 +392,9 @@ def write_section(results: dict) -> None:
         f"Device: {results['gpu']} (Warp {results['warp']}), host `{results['machine']}`; CPU columns are "
         "Warp's one-threaded CPU backend on that host, same run. Warm, best of the repeats. "
         "vox+thin (GPU) is `voxelize_mesh_device` + `thin_device` with the occupancy kept on the GPU, timed "
-        "to a device synchronization; read back is copying the solid and the curve to the host "
-        "(`rigwarp.device.to_host`, as the pipeline does for the tree). tree (GPU lists) is the pipeline's "
+        "to a device synchronization; read back is getting both grids to the host as the pipeline does "
+        "for the tree: the solid copied into pinned memory (`rigwarp.device.to_host`), the curve rebuilt from "
+        "its voxel list. tree (GPU lists) is the pipeline's "
         "tree: the curve voxels and the solid's surface layers listed on the GPU "
         "(`rigwarp.voxel_lists`), the rest on the host; tree (host lists) lists them with numpy. "
         "CPU == CUDA also checks the resident run, the host-driven bounded thinning loop and the two "

@@ -110,9 +110,41 @@ def rig_stages(mesh, load_seconds: float, size: float, out_dir: str) -> dict:
     except Exception as exc:  # a mesh that cannot be rigged (e.g. no five limbs) still reports its stages
         row["error"] = f"{type(exc).__name__}: {exc}"[:120]
     row["total"] = time.perf_counter() - start + load_seconds
+    if "voxelize" not in timings and "error" in row:
+        # Refused before any stage (the grid or the rig's memory estimate is too large for this machine):
+        # measure the extraction alone, on a grid up to the GPU benchmark's limit, so the table has the
+        # stages this machine can run.
+        timings.update(_extract_stages(mesh, size))
+        row["error"] = "rig refused, extraction measured alone: " + row["error"]
+        row["total"] = load_seconds + sum(v for k, v in timings.items() if k in STAGES and k != "load")
     row.update({k: timings.get(k) for k in STAGES})
     row["rig_total"] = sum(v for k, v in timings.items() if k in STAGES)
     return row
+
+
+EXTRACT_MAX_VOXELS = 800**3
+"""Grid limit of the extraction-only rows and of the peers (bench_gpu's limit; the library's is 512**3)."""
+
+
+def _extract_stages(mesh, size: float) -> dict[str, float]:
+    """voxelize / thin / tree [s] run one after the other on the CPU, without the pipeline's memory check."""
+    from rigwarp.thin import thin_voxels
+    from rigwarp.tree import build_skeleton_tree
+    from rigwarp.voxelize import voxelize_mesh
+
+    out = {}
+    t = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        solid = voxelize_mesh(mesh, voxel_size=size, max_voxels=EXTRACT_MAX_VOXELS, device="cpu")
+    out["voxelize"] = time.perf_counter() - t
+    t = time.perf_counter()
+    curve = thin_voxels(solid, device="cpu")
+    out["thin"] = time.perf_counter() - t
+    t = time.perf_counter()
+    build_skeleton_tree(curve, solid)
+    out["tree"] = time.perf_counter() - t
+    return out
 
 
 def peers(mesh, size: float, skip: set[str]) -> dict:
@@ -124,7 +156,7 @@ def peers(mesh, size: float, skip: set[str]) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         t = time.perf_counter()
-        solid = voxelize_mesh(mesh, voxel_size=size, device="cpu")
+        solid = voxelize_mesh(mesh, voxel_size=size, max_voxels=EXTRACT_MAX_VOXELS, device="cpu")
         out["rigwarp_voxelize"] = time.perf_counter() - t
     t = time.perf_counter()
     thin_voxels(solid, device="cpu")

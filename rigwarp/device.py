@@ -39,5 +39,16 @@ def resolve_device(device: wp.DeviceLike = None, *, strict: bool = False) -> wp.
 
 
 def to_host(array: wp.array) -> np.ndarray:
-    """A Warp array's contents as a numpy array on the host (a view of the same memory on the CPU)."""
-    return array.numpy()
+    """A Warp array's contents as a numpy array on the host.
+
+    A CPU array is returned as a view of its memory. A CUDA array is copied into page-locked
+    (pinned) host memory, which the GPU writes at full bus speed, instead of pageable memory, which
+    the driver stages through a bounce buffer (a 190 MB occupancy grid is the largest thing rigwarp
+    reads back). The numpy array keeps the pinned buffer alive.
+    """
+    if not array.device.is_cuda:
+        return array.numpy()
+    host = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
+    wp.copy(host, array)
+    wp.synchronize_stream(array.device.stream)  # (synchronization point!) the copy is asynchronous
+    return host.numpy()

@@ -22,6 +22,7 @@ from .thin import thin_device
 from .tree import build_skeleton_tree
 from .types import GeometricSkeleton, JointAnimation, LogicSkeleton, Mesh, Rig, VoxelGrid
 from .usdskel import USD_SUFFIXES, write_usd
+from .voxel_lists import grid_from_voxels, object_voxels
 from .voxelize import voxelize_mesh_device
 from .writing import check_output_path
 
@@ -102,7 +103,8 @@ def _extract(mesh, voxel_size, voxel_length, inside, max_voxels, device, on_stag
     )
     curve_device, _ = stages.run("thin", thin_device, occupancy, device=device)
     solid = VoxelGrid(to_host(occupancy), origin, length)
-    curve = VoxelGrid(to_host(curve_device), origin.copy(), length)
+    # The curve is a few thousand voxels of the grid: its list crosses to the host, not the dense grid.
+    curve = VoxelGrid(grid_from_voxels(object_voxels(curve_device), curve_device.shape), origin.copy(), length)
     # The tree's voxel lists are made on the device, from the grids still there.
     skeleton = stages.run("tree", build_skeleton_tree, curve, solid, curve_device=curve_device, solid_device=occupancy)
     skeleton.timings.update(stages.timings)

@@ -15,7 +15,7 @@ import warp as wp
 
 from .kernels import surface as kernels
 
-__all__ = ["object_voxels", "surface_layers"]
+__all__ = ["grid_from_voxels", "object_voxels", "surface_layers"]
 
 
 def object_voxels(occupancy) -> np.ndarray:
@@ -31,6 +31,19 @@ def object_voxels(occupancy) -> np.ndarray:
     if _on_cuda(occupancy):
         return _object_voxels_warp(occupancy)
     return np.flatnonzero(_host(occupancy).reshape(-1) != 0)  # a bool mask: far faster than uint8
+
+
+def grid_from_voxels(linear: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    """The (nx, ny, nz) uint8 grid with 1 at the linear C-order indices ``linear`` (as :func:`object_voxels`
+    gives them), 0 elsewhere.
+
+    For a sparse grid (a thinned curve: about 1e4 voxels of 1e8) this is far cheaper than reading the
+    dense grid back from a device: the zero-filled allocation is lazy, so only the pages holding a
+    voxel are touched.
+    """
+    grid = np.zeros(shape, dtype=np.uint8)
+    grid.reshape(-1)[linear] = 1
+    return grid
 
 
 def surface_layers(occupancy) -> tuple[np.ndarray, np.ndarray]:

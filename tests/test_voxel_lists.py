@@ -9,7 +9,13 @@ from scipy import ndimage
 
 from rigwarp.errors import InputError
 from rigwarp.types import VoxelGrid
-from rigwarp.voxel_lists import _object_voxels_warp, _surface_layers_warp, object_voxels, surface_layers
+from rigwarp.voxel_lists import (
+    _object_voxels_warp,
+    _surface_layers_warp,
+    grid_from_voxels,
+    object_voxels,
+    surface_layers,
+)
 
 
 def _grids():
@@ -96,3 +102,19 @@ def test_tree_rejects_a_device_grid_of_another_shape():
         build_skeleton_tree(grid, grid, solid_device=wp.zeros((8, 8, 7), dtype=wp.uint8, device="cpu"))
     with pytest.raises(InputError, match="curve_device"):
         build_skeleton_tree(grid, grid, curve_device=solid)
+
+
+def test_grid_from_voxels_inverts_object_voxels():
+    """Rebuilding a grid from its object voxels gives back its 0/1 occupancy."""
+    for occupancy in _grids():
+        rebuilt = grid_from_voxels(object_voxels(occupancy), occupancy.shape)
+        assert rebuilt.dtype == np.uint8 and rebuilt.shape == occupancy.shape
+        np.testing.assert_array_equal(rebuilt, (occupancy != 0).astype(np.uint8))
+
+
+def test_to_host_copies_device_arrays(device):
+    """to_host gives the array's contents on the host, from any device."""
+    from rigwarp.device import to_host
+
+    values = np.arange(60, dtype=np.uint8).reshape(3, 4, 5)
+    np.testing.assert_array_equal(to_host(wp.array(values, dtype=wp.uint8, device=device)), values)
