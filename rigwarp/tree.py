@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import itertools
 import logging
-import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.sparse as sp
@@ -630,59 +628,6 @@ def _region_boundary(surface: _SolidSurface, lo, hi, first_center, size, point, 
     return np.stack(np.unravel_index(linear, tuple(shape)), axis=1) - lo
 
 
-_PARALLEL_ENDS = 16
-"""Ends from which :func:`_extend_ends` searches on a thread pool (fewer: the pool costs more than it saves)."""
-
-
-def _extension_target(
-    end, positions, thickness, parent_list, is_connection, solid, surface, *, window, weights, min_cos
-) -> np.ndarray | None:
-    """The point [mesh units] (3,) that end node ``end`` extends to, or None (see :func:`_extend_ends`).
-
-    ``window`` is (window_voxels * voxel size [mesh units], window_thickness), ``weights``
-    (anchor_weight, along_weight). Reads its arguments only, so ends can be searched concurrently.
-    """
-    size = float(solid.voxel_size)
-    occupancy = surface.occupancy
-    shape = surface.shape
-    back, walked, radius = end, 0.0, thickness[end]
-    while parent_list[back] >= 0 and walked < max(window[0], window[1] * radius):
-        walked += float(np.linalg.norm(positions[back] - positions[parent_list[back]]))
-        back = parent_list[back]
-        radius = max(radius, thickness[back])
-    anchor = back
-    while not is_connection[anchor] and parent_list[anchor] >= 0:
-        anchor = parent_list[anchor]
-    direction = positions[end] - positions[back]
-    norm = np.linalg.norm(direction)
-    if norm < 1e-12:
-        return None
-    direction = direction / norm
-    reach = 2.0 * radius + 3.0 * size
-    lo = np.maximum(solid.indices((positions[end] - reach)[None])[0], 0)
-    hi = np.minimum(solid.indices((positions[end] + reach)[None])[0] + 1, shape)
-    if np.any(hi <= lo):
-        return None
-    local = _region_boundary(surface, lo, hi, solid.centers(lo[None])[0], size, positions[end], reach) + lo
-    centers = solid.centers(local)
-    offsets = centers - positions[end]
-    distance = np.linalg.norm(offsets, axis=1)
-    from_anchor = np.linalg.norm(centers - positions[anchor], axis=1)
-    here = float(np.linalg.norm(positions[end] - positions[anchor]))
-    along = offsets @ direction
-    keep = (along >= min_cos * distance) & (distance > 0.5 * size) & (from_anchor > here)
-    score = weights[0] * from_anchor + weights[1] * along
-    kept = np.flatnonzero(keep)
-    if kept.size > 16:  # the 16 best in stable order need only the candidates tied with the 16th or better
-        kept = kept[-score[kept] <= np.partition(-score[kept], 15)[15]]
-    for i in kept[np.argsort(-score[kept], kind="stable")][:16]:
-        samples = positions[end] + np.linspace(0.0, 1.0, int(distance[i] / (0.5 * size)) + 2)[:, None] * offsets[i]
-        ijk = solid.indices(samples)
-        if np.all((ijk >= 0) & (ijk < shape)) and np.all(occupancy[tuple(ijk.T)] > 0):
-            return positions[end] + offsets[i] + 0.5 * size * offsets[i] / distance[i]
-    return None
-
-
 def _extend_ends(
     positions,
     parents,
@@ -712,35 +657,55 @@ def _extend_ends(
     the solid.
     """
     size = float(solid.voxel_size)
+    occupancy = np.asarray(solid.occupancy)
+    shape = np.array(occupancy.shape)
     parent_list = parents.tolist()
     is_connection = (kinds == NodeKind.CONNECTION).tolist()
     new_positions, new_parents, new_thickness = [], [], []
     kinds = kinds.copy()
     next_id = len(positions)
-    ends = [end for end in np.flatnonzero(kinds == NodeKind.END).tolist() if parent_list[end] >= 0]
-
-    def target_of(end: int):
-        return _extension_target(
-            end,
-            positions,
-            thickness,
-            parent_list,
-            is_connection,
-            solid,
-            surface,
-            window=(window_voxels * size, window_thickness),
-            weights=(anchor_weight, along_weight),
-            min_cos=min_cos,
-        )
-
-    # Each end's search is independent and mostly numpy work that releases the GIL: statues with
-    # hundreds of ends at fine grids search them in parallel; the results are used in end order.
-    if len(ends) >= _PARALLEL_ENDS:
-        with ThreadPoolExecutor(max_workers=min(len(ends), os.cpu_count() or 1)) as pool:
-            targets = list(pool.map(target_of, ends))
-    else:
-        targets = [target_of(end) for end in ends]
-    for end, target in zip(ends, targets, strict=True):
+    for end in np.flatnonzero(kinds == NodeKind.END).tolist():
+        if parent_list[end] < 0:
+            continue
+        back, walked, radius = end, 0.0, thickness[end]
+        while parent_list[back] >= 0 and walked < max(window_voxels * size, window_thickness * radius):
+            walked += float(np.linalg.norm(positions[back] - positions[parent_list[back]]))
+            back = parent_list[back]
+            radius = max(radius, thickness[back])
+        anchor = back
+        while not is_connection[anchor] and parent_list[anchor] >= 0:
+            anchor = parent_list[anchor]
+        direction = positions[end] - positions[back]
+        norm = np.linalg.norm(direction)
+        if norm < 1e-12:
+            continue
+        direction /= norm
+        reach = 2.0 * radius + 3.0 * size
+        lo = np.maximum(solid.indices((positions[end] - reach)[None])[0], 0)
+        hi = np.minimum(solid.indices((positions[end] + reach)[None])[0] + 1, shape)
+        if np.any(hi <= lo):
+            continue
+        local = _region_boundary(surface, lo, hi, solid.centers(lo[None])[0], size, positions[end], reach) + lo
+        centers = solid.centers(local)
+        offsets = centers - positions[end]
+        distance = np.linalg.norm(offsets, axis=1)
+        from_anchor = np.linalg.norm(centers - positions[anchor], axis=1)
+        here = float(np.linalg.norm(positions[end] - positions[anchor]))
+        along = offsets @ direction
+        keep = (along >= min_cos * distance) & (distance > 0.5 * size) & (from_anchor > here)
+        score = anchor_weight * from_anchor + along_weight * along
+        if not keep.any():
+            continue
+        target = None
+        kept = np.flatnonzero(keep)
+        if kept.size > 16:  # the 16 best in stable order need only the candidates tied with the 16th or better
+            kept = kept[-score[kept] <= np.partition(-score[kept], 15)[15]]
+        for i in kept[np.argsort(-score[kept], kind="stable")][:16]:
+            samples = positions[end] + np.linspace(0.0, 1.0, int(distance[i] / (0.5 * size)) + 2)[:, None] * offsets[i]
+            ijk = solid.indices(samples)
+            if np.all((ijk >= 0) & (ijk < shape)) and np.all(occupancy[tuple(ijk.T)] > 0):
+                target = positions[end] + offsets[i] + 0.5 * size * offsets[i] / distance[i]
+                break
         if target is None:
             continue
         length = float(np.linalg.norm(target - positions[end]))

@@ -449,28 +449,3 @@ def test_solid_surface_layers():
     np.testing.assert_array_equal(surface.inside, inside)
     empty = _SolidSurface(VoxelGrid(np.zeros((3, 3, 3), np.uint8), np.zeros(3), 1.0))
     assert empty.outside.shape == empty.inside.shape == (0, 3)
-
-
-def test_end_extension_on_a_thread_pool_matches_serial(monkeypatch):
-    """Ends searched in parallel (many ends) give exactly the tree of the serial search."""
-    from rigwarp.thin import thin_voxels
-
-    size = 49
-    ii, jj, kk = np.indices((size, size, size)) - size // 2
-    solid = ii**2 + jj**2 + kk**2 <= 36  # a ball with 18 arms: the 6 face and 12 edge directions
-    directions = [d for d in np.ndindex(3, 3, 3) if 0 < sum(c != 1 for c in d) <= 2]
-    points = np.stack([ii, jj, kk], axis=-1).astype(float)
-    for d in directions:
-        axis = (np.array(d) - 1) / np.linalg.norm(np.array(d) - 1)
-        along = points @ axis
-        radial = np.linalg.norm(points - along[..., None] * axis, axis=-1)
-        solid |= (along > 0) & (along < 22) & (radial <= 1.8)
-    solid_grid = VoxelGrid(solid.astype(np.uint8), np.zeros(3), 1.0)
-    curve = thin_voxels(solid_grid, device="cpu")
-    monkeypatch.setattr(tree_module, "_PARALLEL_ENDS", 1)
-    parallel = tree_module.build_skeleton_tree(curve, solid_grid)
-    monkeypatch.setattr(tree_module, "_PARALLEL_ENDS", 10**9)
-    serial = tree_module.build_skeleton_tree(curve, solid_grid)
-    assert len(serial.end_nodes) >= 16
-    for name in ("positions", "parents", "kinds", "thickness"):
-        np.testing.assert_array_equal(getattr(parallel, name), getattr(serial, name))
