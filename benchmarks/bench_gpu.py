@@ -80,11 +80,11 @@ def _resident(mesh, size: float, device: str, loop: str):
 
 
 def _read_back(solid, curve):
-    """The grids on the host as the pipeline gets them: the solid copied, the curve rebuilt from its voxel list."""
-    from rigwarp.device import to_host
-    from rigwarp.voxel_lists import grid_from_voxels, object_voxels
+    """The grids on the host as the pipeline gets them (``rigwarp.pipeline.grids_to_host``) and the curve's voxels."""
+    from rigwarp.pipeline import grids_to_host
 
-    return to_host(solid), grid_from_voxels(object_voxels(curve), curve.shape)
+    solid_grid, curve_grid, curve_voxels = grids_to_host(solid, curve, np.zeros(3), 1.0)
+    return solid_grid.occupancy, curve_grid.occupancy, curve_voxels
 
 
 def _loop_name(device: str) -> str:
@@ -159,10 +159,10 @@ def measure(
                 t_tree, tree = _best(lambda: build_skeleton_tree(curve, solid), 1)
                 # Device-resident voxelize + thin: nothing of grid size crosses to the host in between.
                 t_res, (solid_dev, curve_dev) = _best(lambda: _resident(mesh, size, cuda, "auto"), repeat)
-                t_read, (res_solid, res_curve) = _best(lambda: _read_back(solid_dev, curve_dev), repeat)
+                t_read, (res_solid, res_curve, curve_voxels) = _best(lambda: _read_back(solid_dev, curve_dev), repeat)
                 # The pipeline's tree: voxel lists made on the device, from the grids still there.
                 t_tree_dev, tree_dev = _best(
-                    lambda: build_skeleton_tree(curve, solid, curve_device=curve_dev, solid_device=solid_dev), 1
+                    lambda: build_skeleton_tree(curve, solid, curve_voxels=curve_voxels, solid_device=solid_dev), 1
                 )
                 solid_dev = curve_dev = None  # free the grids before the next run
                 t_bounded, (_, bounded_dev) = _best(lambda: _resident(mesh, size, cuda, "bounded"), repeat)

@@ -101,7 +101,10 @@ def main() -> int:
             solid_grid, curve_grid = VoxelGrid(host_solid, origin, length), VoxelGrid(host_curve, origin.copy(), length)
             row["tree_host_lists"], host_tree = timed(lambda: build_skeleton_tree(curve_grid, solid_grid), 1)
             row["tree_device_lists"], device_tree = timed(
-                lambda: build_skeleton_tree(curve_grid, solid_grid, curve_device=curve, solid_device=occupancy), 2
+                lambda: build_skeleton_tree(
+                    curve_grid, solid_grid, curve_voxels=object_voxels(curve), solid_device=occupancy
+                ),
+                2,
             )
             row["same_tree"] = all(
                 np.array_equal(getattr(host_tree, k), getattr(device_tree, k))

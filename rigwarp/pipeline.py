@@ -83,6 +83,19 @@ def extract_skeleton(
     return _extract(mesh, voxel_size, voxel_length, inside, max_voxels, device, on_stage)[0]
 
 
+def grids_to_host(occupancy, curve_device, origin, length) -> tuple[VoxelGrid, VoxelGrid, np.ndarray]:
+    """The solid and the curve of a device-resident extraction as host grids, and the curve's voxels.
+
+    The solid is copied (:func:`rigwarp.device.to_host`). The curve is a few thousand voxels of the
+    grid, so only its voxel list (ascending linear indices) crosses to the host and the dense grid
+    is rebuilt from it.
+    """
+    curve_voxels = object_voxels(curve_device)
+    solid = VoxelGrid(to_host(occupancy), origin, length)
+    curve = VoxelGrid(grid_from_voxels(curve_voxels, tuple(curve_device.shape)), np.array(origin, copy=True), length)
+    return solid, curve, curve_voxels
+
+
 def _extract(mesh, voxel_size, voxel_length, inside, max_voxels, device, on_stage):
     """:func:`extract_skeleton`, also returning the solid's occupancy still on the device (for skinning)."""
     mesh = _as_mesh(mesh)
@@ -102,11 +115,9 @@ def _extract(mesh, voxel_size, voxel_length, inside, max_voxels, device, on_stag
         device=device,
     )
     curve_device, _ = stages.run("thin", thin_device, occupancy, device=device)
-    solid = VoxelGrid(to_host(occupancy), origin, length)
-    # The curve is a few thousand voxels of the grid: its list crosses to the host, not the dense grid.
-    curve = VoxelGrid(grid_from_voxels(object_voxels(curve_device), curve_device.shape), origin.copy(), length)
+    solid, curve, curve_voxels = grids_to_host(occupancy, curve_device, origin, length)
     # The tree's voxel lists are made on the device, from the grids still there.
-    skeleton = stages.run("tree", build_skeleton_tree, curve, solid, curve_device=curve_device, solid_device=occupancy)
+    skeleton = stages.run("tree", build_skeleton_tree, curve, solid, curve_voxels=curve_voxels, solid_device=occupancy)
     skeleton.timings.update(stages.timings)
     return skeleton, occupancy
 

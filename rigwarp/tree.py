@@ -59,7 +59,7 @@ def build_skeleton_tree(
     smooth_window: int = 5,
     root: int | None = None,
     extend_ends: bool = True,
-    curve_device: wp.array | None = None,
+    curve_voxels: np.ndarray | None = None,
     solid_device: wp.array | None = None,
 ) -> GeometricSkeleton:
     """Turn a one-voxel-wide curve skeleton into a rooted tree of end, flow and connection nodes.
@@ -126,10 +126,14 @@ def build_skeleton_tree(
         extend_ends: Extend end nodes to the surface (step 7).
         root: Optional start voxel as a linear C-order index into ``curve.occupancy``
             (``np.ravel_multi_index(ijk, curve.shape)``); it must be a curve voxel of the kept component.
-        curve_device, solid_device: The same two grids still on a device (e.g. from
-            :func:`rigwarp.thin.thin_device`), (nx, ny, nz) uint8 Warp arrays. On a CUDA device their
-            voxel lists are made there and only the lists cross to the host (the dense host grids are
-            then read only at the few voxels the tree looks up); the tree is the same either way.
+        curve_voxels: The curve's voxels as ascending linear C-order indices into ``curve.occupancy``,
+            when the caller already has them (:func:`rigwarp.voxel_lists.object_voxels` of the curve
+            still on the device): the dense curve grid is then not swept again.
+        solid_device: The solid still on a device (e.g. from
+            :func:`rigwarp.voxelize.voxelize_mesh_device`), a (nx, ny, nz) uint8 Warp array. On a CUDA
+            device its surface layers are listed there and only the lists cross to the host (the dense
+            host grid is then read only at the few voxels the tree looks up). The tree is the same
+            either way.
 
     Returns:
         The tree. ``positions`` (N, 3) float64 mesh units; ``parents`` (N,) int64; ``kinds`` (N,) int8
@@ -148,9 +152,8 @@ def build_skeleton_tree(
     t0 = time.perf_counter()
     _check_inputs(curve, solid, spur_ratio, min_spur_length, smooth_window)
     shape = curve.shape
-    _check_device_grid("curve_device", curve_device, curve.shape)
     _check_device_grid("solid_device", solid_device, solid.shape)
-    lin = object_voxels(curve.occupancy if curve_device is None else curve_device)
+    lin = object_voxels(curve.occupancy) if curve_voxels is None else _checked_voxels(curve_voxels, curve)
     if lin.size == 0:
         raise SkeletonError(
             "no skeleton voxels: the thinned curve grid is empty (the mesh may be thinner than one voxel, "
@@ -281,6 +284,24 @@ def _check_device_grid(name: str, grid, shape) -> None:
         raise InputError(f"{name} must be the grid's (nx, ny, nz) = {shape} uint8 Warp array, got {found}")
 
 
+def _checked_voxels(voxels, curve: VoxelGrid) -> np.ndarray:
+    """``curve_voxels`` as int64 after checking that they are ascending linear indices of curve voxels."""
+    lin = np.asarray(voxels)
+    occupancy = np.asarray(curve.occupancy).reshape(-1)
+    if (
+        lin.ndim != 1
+        or not np.issubdtype(lin.dtype, np.integer)
+        or np.any(np.diff(lin) <= 0)
+        or (lin.size and (lin[0] < 0 or lin[-1] >= occupancy.size))
+        or not np.all(occupancy[lin] != 0)
+    ):
+        raise InputError(
+            "curve_voxels must be the curve's voxels as ascending linear C-order indices into curve.occupancy "
+            "(rigwarp.voxel_lists.object_voxels); leave it out to list them from the grid"
+        )
+    return lin.astype(np.int64, copy=False)
+
+
 def _lookup(lin: np.ndarray, query: np.ndarray) -> np.ndarray:
     """Position of each ``query`` linear index in the sorted ``lin``, or -1 where absent."""
     pos = np.minimum(np.searchsorted(lin, query), lin.size - 1)
@@ -348,9 +369,7 @@ class _SolidSurface:
         self.occupancy = np.ascontiguousarray(solid.occupancy)
         self.shape = np.array(self.occupancy.shape)
         self.outside, self.inside = surface_layers(self.occupancy if device_occupancy is None else device_occupancy)
-        self.inside_linear = (
-            np.ravel_multi_index(self.inside.T, tuple(self.shape)) if len(self.inside) else self.inside[:, 0]
-        )
+        self.inside_linear = np.ravel_multi_index(self.inside.T, tuple(self.shape)).astype(np.int64)
 
 
 def _thickness_at(surface: _SolidSurface, ijk: np.ndarray) -> np.ndarray:

@@ -69,7 +69,8 @@ def test_warp_arrays_are_listed_where_they_live(device):
 
 
 def test_tree_from_device_grids_is_the_host_tree(device):
-    """build_skeleton_tree gives the same tree when the grids' device copies are passed (their lists made there)."""
+    """build_skeleton_tree gives the same tree fed from the device: the solid's copy there (its layers listed
+    there) and the curve's voxels listed there."""
     from rigwarp.thin import thin_voxels
     from rigwarp.tree import build_skeleton_tree
 
@@ -84,7 +85,7 @@ def test_tree_from_device_grids_is_the_host_tree(device):
     from_device = build_skeleton_tree(
         curve_grid,
         solid_grid,
-        curve_device=wp.array(curve_grid.occupancy, dtype=wp.uint8, device=device),
+        curve_voxels=object_voxels(wp.array(curve_grid.occupancy, dtype=wp.uint8, device=device)),
         solid_device=wp.array(solid, dtype=wp.uint8, device=device),
     )
     for name in ("positions", "parents", "kinds", "thickness"):
@@ -92,7 +93,8 @@ def test_tree_from_device_grids_is_the_host_tree(device):
 
 
 def test_tree_rejects_a_device_grid_of_another_shape():
-    """A device copy that is not the grid's shape and dtype is refused with the shape it should have."""
+    """A device copy that is not the grid's shape and dtype is refused with the shape it should have, and
+    curve voxels that are not the curve's ascending voxel indices are refused."""
     from rigwarp.tree import build_skeleton_tree
 
     solid = np.zeros((8, 8, 8), np.uint8)
@@ -100,8 +102,12 @@ def test_tree_rejects_a_device_grid_of_another_shape():
     grid = VoxelGrid(solid, np.zeros(3), 1.0)
     with pytest.raises(InputError, match=r"solid_device must be the grid's \(nx, ny, nz\) = \(8, 8, 8\)"):
         build_skeleton_tree(grid, grid, solid_device=wp.zeros((8, 8, 7), dtype=wp.uint8, device="cpu"))
-    with pytest.raises(InputError, match="curve_device"):
-        build_skeleton_tree(grid, grid, curve_device=solid)
+    with pytest.raises(InputError, match="curve_voxels"):
+        build_skeleton_tree(grid, grid, curve_voxels=solid)
+    with pytest.raises(InputError, match="curve_voxels"):  # not ascending, or not curve voxels
+        build_skeleton_tree(grid, grid, curve_voxels=object_voxels(solid)[::-1])
+    with pytest.raises(InputError, match="curve_voxels"):
+        build_skeleton_tree(grid, grid, curve_voxels=np.array([0, 1]))
 
 
 def test_grid_from_voxels_inverts_object_voxels():
