@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .errors import InputError
 from .kernels import surface as kernels
 
 __all__ = ["grid_from_voxels", "object_voxels", "surface_layers"]
@@ -27,7 +28,11 @@ def object_voxels(occupancy) -> np.ndarray:
 
     Returns:
         (N,) int64 indices into ``occupancy.reshape(-1)``, ascending.
+
+    Raises:
+        InputError: If ``occupancy`` is not 3-D (or, as a Warp array, not uint8).
     """
+    _check_grid(occupancy)
     if _on_cuda(occupancy):
         return _object_voxels_warp(occupancy)
     return np.flatnonzero(_host(occupancy).reshape(-1) != 0)  # a bool mask: far faster than uint8
@@ -56,10 +61,25 @@ def surface_layers(occupancy) -> tuple[np.ndarray, np.ndarray]:
         ``outside`` (N, 3) int64: background voxels with an object face neighbour, as grid indices
         (one layer outside the grid included: -1 or n along an axis); ``inside`` (M, 3) int64: object
         voxels with a background face neighbour. Both in C order.
+
+    Raises:
+        InputError: As for :func:`object_voxels`.
     """
+    _check_grid(occupancy)
     if _on_cuda(occupancy):
         return _surface_layers_warp(occupancy)
     return _surface_layers_numpy(_host(occupancy))
+
+
+def _check_grid(occupancy) -> None:
+    if isinstance(occupancy, wp.array):
+        if occupancy.ndim != 3 or occupancy.dtype != wp.uint8:
+            raise InputError(
+                f"a voxel grid must be a 3-D uint8 Warp array or a 3-D numpy array, got a {occupancy.ndim}-D "
+                f"{wp.types.type_repr(occupancy.dtype)} Warp array"
+            )
+    elif np.ndim(occupancy) != 3:
+        raise InputError(f"a voxel grid must be 3-D (nx, ny, nz), got shape {np.shape(occupancy)}")
 
 
 def _on_cuda(occupancy) -> bool:

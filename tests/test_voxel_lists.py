@@ -124,3 +124,11 @@ def test_to_host_copies_device_arrays(device):
 
     values = np.arange(60, dtype=np.uint8).reshape(3, 4, 5)
     np.testing.assert_array_equal(to_host(wp.array(values, dtype=wp.uint8, device=device)), values)
+
+
+def test_lists_reject_grids_that_are_not_3d_uint8():
+    """A 2-D array or a Warp array of another dtype is refused with a clear message, not a numpy traceback."""
+    for bad in (np.ones((4, 4), np.uint8), wp.zeros((2, 2, 2), dtype=wp.float32, device="cpu")):
+        for lister in (object_voxels, surface_layers):
+            with pytest.raises(InputError, match="voxel grid must be"):
+                lister(bad)
