@@ -18,6 +18,7 @@ and voxelize / thin / tree / skin / whole-pipeline times are reported (warm, bes
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -104,11 +105,14 @@ def measure(
     big_faces: int = 1_000_000,
     budget: float = 240.0,
     save: Path | None = None,
+    stages_budget: float = 180.0,
 ) -> dict:
     """Run every measurement; with ``save``, the results so far are rewritten there after each row.
 
     A device lease can end mid-run, so nothing measured should live only in memory until the end.
     """
+    import tempfile
+
     import warp as wp
 
     from rigwarp.mesh_io import as_mesh
@@ -129,6 +133,8 @@ def measure(
         "skin": [],
         "pipeline": [],
         "usd_save": [],
+        "stages": [],
+        "cpu_count": os.cpu_count(),
     }
 
     def report(section: str, row: dict) -> None:
@@ -164,6 +170,11 @@ def measure(
                 t_tree_dev, tree_dev = _best(
                     lambda: build_skeleton_tree(curve, solid, curve_voxels=curve_voxels, solid_device=solid_dev), 1
                 )
+                # The same tree with the end searches forced onto one thread (the pool's gain on this host).
+                with _serial_end_search():
+                    t_tree_serial, tree_serial = _best(
+                        lambda: build_skeleton_tree(curve, solid, curve_voxels=curve_voxels, solid_device=solid_dev), 1
+                    )
                 solid_dev = curve_dev = None  # free the grids before the next run
                 t_bounded, (_, bounded_dev) = _best(lambda: _resident(mesh, size, cuda, "bounded"), repeat)
                 bounded_curve = bounded_dev.numpy()
@@ -189,6 +200,12 @@ def measure(
                         and np.array_equal(tree.positions, tree_dev.positions)
                     ),
                     ends=len(tree.end_nodes),
+                    tree_device_lists_serial_ends=t_tree_serial,
+                    same_tree_serial_ends=bool(
+                        np.array_equal(tree_dev.parents, tree_serial.parents)
+                        and np.array_equal(tree_dev.positions, tree_serial.positions)
+                    ),
+                    **{f"tree_device_lists_{k[5:]}": v for k, v in tree_dev.timings.items() if k.startswith("tree.")},
                 )
                 if np.prod(solid.shape) <= cpu_max_voxels:
                     with warnings.catch_warnings():
@@ -248,8 +265,6 @@ def measure(
 
     # Whole pipeline (write included) on the demo mannequin and a 1M-triangle mesh.
     try:
-        import tempfile
-
         mannequin = build_mannequin(pose="demo")
         limbs = {k: tuple(v) for k, v in load_demo_limbs().items()}
         with tempfile.TemporaryDirectory() as tmp:
@@ -305,7 +320,36 @@ def measure(
     except Exception as exc:
         results["pipeline"].append({"error": f"{type(exc).__name__}: {exc}"})
         traceback.print_exc()
+
+    # The whole rig per stage on CUDA, every mesh at every size (bench_pipeline's table, on this device).
+    from benchmarks.bench_pipeline import _loaders, rig_stages
+
+    began = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, loader in _loaders(data):
+            start = time.perf_counter()
+            mesh = loader()
+            load_seconds = time.perf_counter() - start
+            for size in sizes:
+                if time.perf_counter() - began > stages_budget:
+                    report("stages", {"mesh": name, "size": size, "skipped": "the stage table's budget is spent"})
+                    continue
+                row = rig_stages(mesh, load_seconds, size, tmp, device=cuda, max_voxels=GPU_MAX_VOXELS)
+                report("stages", {"mesh": name, "tris": len(mesh.faces), "device": cuda, **row})
     return results
+
+
+@contextlib.contextmanager
+def _serial_end_search():
+    """Run the tree's end searches on one thread (``rigwarp.tree`` uses a pool on large searches)."""
+    import rigwarp.tree as tree_module
+
+    saved = tree_module._PARALLEL_SEARCH_COLUMNS
+    tree_module._PARALLEL_SEARCH_COLUMNS = float("inf")
+    try:
+        yield
+    finally:
+        tree_module._PARALLEL_SEARCH_COLUMNS = saved
 
 
 def first_use_order(mesh):
@@ -335,7 +379,9 @@ def usd_index_save_seconds(faces: np.ndarray, path: str) -> dict:
 
 def _same(r: dict) -> str:
     """'yes' when CPU and CUDA (and the resident and bounded-loop CUDA runs) agreed; 'n/a' without a CPU twin."""
-    cuda_paths = r.get("same_resident", True) and r.get("same_bounded", True) and r.get("same_tree_device_lists", True)
+    cuda_paths = all(
+        r.get(k, True) for k in ("same_resident", "same_bounded", "same_tree_device_lists", "same_tree_serial_ends")
+    )
     if "same_curve" not in r:
         return "n/a (CPU twin skipped)" if cuda_paths else "NO (CUDA paths differ)"
     return "yes" if r["same_solid"] and r["same_curve"] and r["same_tree"] and cuda_paths else "NO"
@@ -347,9 +393,7 @@ def write_section(results: dict) -> None:
     rows = []
     for r in results["extract"]:
         if "error" in r:
-            rows.append(
-                [r["mesh"], r["tris"], 100 * r["size"], "error", r["error"][:60], "", "", "", "", "", "", "", ""]
-            )
+            rows.append([r["mesh"], r["tris"], 100 * r["size"], "error", r["error"][:60], *[""] * 10])
             continue
         cpu_vt = r.get("cpu_voxelize", float("nan")) + r.get("cpu_thin", float("nan"))
         gpu_vt = r["cuda_resident_vox_thin"]
@@ -363,6 +407,7 @@ def write_section(results: dict) -> None:
                 1000 * gpu_vt,
                 1000 * r.get("cuda_read_back", float("nan")),
                 1000 * r.get("tree_device_lists", float("nan")),
+                1000 * r.get("tree_device_lists_serial_ends", float("nan")),
                 1000 * r["tree"],
                 1000 * cpu_vt,
                 cpu_vt / gpu_vt,
@@ -380,6 +425,7 @@ def write_section(results: dict) -> None:
         "vox+thin ms (GPU)",
         "read back ms",
         "tree ms (GPU lists)",
+        "same, ends on one thread ms",
         "tree ms (host lists)",
         "CPU vox+thin ms",
         "CPU/GPU",
@@ -438,6 +484,8 @@ def write_section(results: dict) -> None:
         text += "\n\nWhole pipeline at 0.65 % (warm, best of the repeats):\n\n" + markdown_table(
             ["mesh", "tris", "device", *[f"{k} ms" for k in stages], "total ms", "what"], pipe_rows
         )
+    if results.get("stages"):
+        text += _stage_table(results)
     if results.get("usd_save"):
         save_rows = [
             [r["order"], r["indices"], 1000 * r["save_s"], r["bytes"] / 1e6]
@@ -453,6 +501,42 @@ def write_section(results: dict) -> None:
         text += f"\n\n{note}"
     update_section("gpu", text)
     print(text)
+
+
+def _stage_table(results: dict) -> str:
+    """The whole rig per stage on CUDA, as bench_pipeline's CPU table, with the tree's host share."""
+    from benchmarks.bench_pipeline import STAGES, _ms
+    from benchmarks.report import markdown_table
+
+    header = ["mesh", "tris", "size %", *[f"{s} ms" for s in STAGES], "total ms", "tree+fit share"]
+    header += ["tree: surface lists ms", "tree: thickness ms", "tree: end extension ms", "note"]
+    rows = []
+    for r in results["stages"]:
+        if "skipped" in r:
+            rows.append([r["mesh"], "", 100 * r["size"], *[""] * (len(STAGES) + 5), f"skipped: {r['skipped']}"])
+            continue
+        host = (r.get("tree") or 0) + (r.get("fit") or 0)
+        share = f"{100 * host / r['rig_total']:.0f}%" if r.get("rig_total") else ""
+        parts = [_ms(r.get(k)) for k in ("tree.surface", "tree.thickness", "tree.extension")]
+        rows.append(
+            [
+                r["mesh"],
+                r["tris"],
+                100 * r["size"],
+                *[_ms(r.get(s)) for s in STAGES],
+                _ms(r["total"]),
+                share,
+                *parts,
+                r.get("error", ""),
+            ]
+        )
+    return (
+        f"\n\nWhole rig per stage on {results['gpu']}, every mesh and size (`rig_to_usd` as in the CPU table "
+        "of `bench_pipeline`: automatic limbs, the demo BVH, 4 influences, a .usdc write; one warm run per "
+        "row; grids up to 800^3 voxels). The share is tree + fit (host numpy/scipy) of the stage sum; the "
+        "tree's parts are listing the solid's surface layers (on the GPU), the thickness query and the end "
+        "extension.\n\n" + markdown_table(header, rows)
+    )
 
 
 def _targets(results: dict) -> str:
@@ -496,6 +580,7 @@ def main() -> int:
         help="skip the CPU twin (one-threaded Warp CPU) past this grid; the comparison then reads n/a",
     )
     parser.add_argument("--budget", type=float, default=240.0, help="seconds for the extract table; later rows skip")
+    parser.add_argument("--stages-budget", type=float, default=180.0, help="seconds for the per-stage rig table")
     parser.add_argument("--cuda-device", default="cuda:0", help="the device to compare with the CPU (cpu: a dry run)")
     parser.add_argument("--big-faces", type=int, default=1_000_000, help="triangles of the subdivided mesh")
     parser.add_argument("--json", type=Path, default=None, help="save the raw results here")
@@ -513,6 +598,7 @@ def main() -> int:
         args.big_faces,
         args.budget,
         save=args.json,
+        stages_budget=args.stages_budget,
     )
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))

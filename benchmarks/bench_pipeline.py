@@ -87,8 +87,14 @@ def subdivided(mesh, face_count: int):
     return as_mesh(tm.vertices, tm.faces, name=f"{mesh.name}_{len(tm.faces)}")
 
 
-def rig_stages(mesh, load_seconds: float, size: float, out_dir: str) -> dict:
-    """One warm ``rig_to_usd`` run with auto limbs and the demo BVH; stage times [s], total and errors."""
+def rig_stages(
+    mesh, load_seconds: float, size: float, out_dir: str, *, device: str = "cpu", max_voxels: int = 512**3
+) -> dict:
+    """One warm ``rig_to_usd`` run with auto limbs and the demo BVH; stage times [s], total and errors.
+
+    The tree's own parts (``tree.surface``, ``tree.thickness``, ``tree.extension``, see
+    :func:`rigwarp.tree.build_skeleton_tree`) are reported beside the stages.
+    """
     from rigwarp.pipeline import rig_to_usd
     from rigwarp.scenes.mannequin import DEMO_BVH_PATH
 
@@ -98,15 +104,17 @@ def rig_stages(mesh, load_seconds: float, size: float, out_dir: str) -> dict:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            rig_to_usd(
+            result = rig_to_usd(
                 mesh,
                 DEMO_BVH_PATH,
                 f"{out_dir}/bench.usdc",
                 voxel_size=size,
-                device="cpu",
+                max_voxels=max_voxels,
+                device=device,
                 # rig_to_usd's own "load" only passes the Mesh through; the file's load was timed before.
                 on_stage=lambda name, seconds: None if name == "load" else timings.__setitem__(name, seconds),
             )
+        row.update({k: v for k, v in result.rig.geometric.timings.items() if k.startswith("tree.")})
     except Exception as exc:  # a mesh that cannot be rigged (e.g. no five limbs) still reports its stages
         row["error"] = f"{type(exc).__name__}: {exc}"[:120]
     row["total"] = time.perf_counter() - start + load_seconds

@@ -23,5 +23,5 @@ timeout 60 python3 -c "$W" 2>&1 | tee "$OUT/warmup_warm.log" | tail -3
 timeout 120 python3 -m pytest -q -p no:cacheprovider tests -k "cuda" 2>&1 | tee "$OUT/gpu_tests.log" | tail -8
 timeout 120 python3 benchmarks/gpu_read_back_probe.py 2>&1 | grep -v "^Module" | tee "$OUT/read_back_probe.log" | tail -4
 timeout $(( ${LIMIT:-560} - ($(date +%s) - t0) )) python3 benchmarks/bench_gpu.py --data "$RIGWARP_DATA" \
-  --json "$OUT/gpu.json" --budget "${BUDGET:-150}" --repeat 2 2>&1 | tee "$OUT/gpu_bench.log" | tail -30
+  --json "$OUT/gpu.json" --budget "${BUDGET:-150}" --stages-budget "${STAGES_BUDGET:-150}" --repeat 2 2>&1 | tee "$OUT/gpu_bench.log" | tail -30
 echo "done: $(( $(date +%s) - t0 )) s"

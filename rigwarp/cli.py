@@ -106,7 +106,12 @@ def _cmd_inspect(args, say: _Printer) -> int:
     say(f"{args.mesh}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles, extent {mesh.extent:.4g}")
     _load_kernels(args.device, say)
     skeleton = extract_skeleton(
-        mesh, voxel_size=args.voxel_size, voxel_length=args.voxel_length, device=args.device, on_stage=say.stage
+        mesh,
+        voxel_size=args.voxel_size,
+        voxel_length=args.voxel_length,
+        max_voxels=args.max_voxels,
+        device=args.device,
+        on_stage=say.stage,
     )
     say(
         f"voxel {skeleton.voxel_size:.4g}, grid {skeleton.solid.shape}, {skeleton.node_count} nodes, "
@@ -160,6 +165,7 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
         joint_placement=args.joint_placement,
         voxel_size=args.voxel_size,
         voxel_length=args.voxel_length,
+        max_voxels=args.max_voxels,
         influences=args.influences,
         frame_range=parse_frames(args.frames),
         stride=args.stride,
@@ -261,6 +267,12 @@ def _cmd_warmup(args, say: _Printer) -> int:
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--voxel-size", type=float, default=0.0065, help="voxel edge as a fraction of the model's height")
     p.add_argument("--voxel-length", type=float, default=None, help="absolute voxel edge in mesh units (overrides)")
+    p.add_argument(
+        "--max-voxels",
+        type=int,
+        default=512**3,
+        help="largest grid allowed (default 512^3); raise it for finer voxels where memory allows",
+    )
     p.add_argument("--device", default=None, help="Warp device: cpu, cuda or cuda:N (default: Warp's default)")
     p.add_argument(
         "--strict-device",

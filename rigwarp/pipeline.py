@@ -73,7 +73,8 @@ def extract_skeleton(
         voxel_length [mesh units]: Absolute voxel edge; overrides ``voxel_size``.
         inside: Inside test, ``"auto"``, ``"crossings"`` or ``"winding"`` (see
             :func:`rigwarp.voxelize.voxelize_mesh`).
-        max_voxels: Largest grid allowed, in voxels.
+        max_voxels: Largest grid allowed, in voxels (512^3 by default, 128 MiB of occupancy; raise it for
+            finer grids on machines with the memory, which is checked before anything is allocated).
         device: Warp device (``None``: Warp's default).
         on_stage: Called with (stage name, seconds) after each stage.
 
@@ -144,6 +145,7 @@ def rig(
     joint_placement: str = "refined",
     voxel_size: float = 0.0065,
     voxel_length: float | None = None,
+    max_voxels: int = 512**3,
     device=None,
 ) -> Rig:
     """Fit a logic skeleton into a mesh in one call (extraction then :func:`rigwarp.fit.fit`).
@@ -155,10 +157,12 @@ def rig(
             right_foot; ``"auto"`` (or a partial mapping) labels the missing ones automatically.
         limb_joints: Logic joint names overriding the automatic limb tags.
         joint_placement: ``"refined"`` (default) or ``"arclength"`` (the paper); see :func:`rigwarp.fit.fit`.
-        voxel_size, voxel_length, device: As for :func:`extract_skeleton`.
+        voxel_size, voxel_length, max_voxels, device: As for :func:`extract_skeleton`.
     """
     mesh = _as_mesh(mesh)
-    geometric = extract_skeleton(mesh, voxel_size=voxel_size, voxel_length=voxel_length, device=device)
+    geometric = extract_skeleton(
+        mesh, voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device
+    )
     check_usable_ends(mesh, geometric, device=device)
     return fit(_as_logic(skeleton), geometric, limbs=limbs, limb_joints=limb_joints, joint_placement=joint_placement)
 
@@ -173,6 +177,7 @@ def rig_to_usd(
     joint_placement: str = "refined",
     voxel_size: float = 0.0065,
     voxel_length: float | None = None,
+    max_voxels: int = 512**3,
     influences: int = 4,
     frame_range: tuple[int, int] | None = None,
     stride: int = 1,
@@ -197,7 +202,7 @@ def rig_to_usd(
     stages = _Stages(on_stage)
     mesh = stages.run("load", _as_mesh, mesh)
     logic = stages.run("load skeleton", _as_logic, skeleton)
-    geometric, occupancy = _extract(mesh, voxel_size, voxel_length, "auto", 512**3, device, on_stage)
+    geometric, occupancy = _extract(mesh, voxel_size, voxel_length, "auto", max_voxels, device, on_stage)
     check_usable_ends(mesh, geometric, device=device)
     stages.timings.update({k: v for k, v in geometric.timings.items() if k in ("voxelize", "thin", "tree")})
     fitted = stages.run(

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import itertools
 import logging
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -141,7 +144,9 @@ def build_skeleton_tree(
         units: the Euclidean distance from the node's voxel centre to the nearest background voxel
         centre of ``solid`` (``scipy.ndimage.distance_transform_edt(solid.occupancy) * voxel_size``,
         except that voxels outside the grid count as background), the maximum over a merged node's
-        voxels, 0 for a voxel outside the solid; ``timings = {"tree": seconds}``.
+        voxels, 0 for a voxel outside the solid. ``timings`` [s]: ``"tree"`` the whole build, and of it
+        ``"tree.surface"`` (listing the solid's surface layers), ``"tree.thickness"`` (the distance
+        query) and ``"tree.extension"`` (step 7).
 
     Raises:
         TypeError: If ``curve`` or ``solid`` is not a :class:`VoxelGrid`.
@@ -173,8 +178,11 @@ def build_skeleton_tree(
     if root is not None and lin[min(np.searchsorted(lin, root), lin.size - 1)] != root:
         raise InputError(f"root voxel {root} is not on the largest skeleton component; pick a voxel of the body")
     voxel_count = lin.size
+    t_surface = time.perf_counter()
     surface = _SolidSurface(solid, solid_device)
+    t_thickness = time.perf_counter()
     voxel_thickness = _thickness_at(surface, ijk) * float(solid.voxel_size)
+    timings = {"tree.surface": t_thickness - t_surface, "tree.thickness": time.perf_counter() - t_thickness}
 
     # 2. merge junction clusters
     degree = np.bincount(eu, minlength=voxel_count) + np.bincount(ev, minlength=voxel_count)
@@ -231,9 +239,11 @@ def build_skeleton_tree(
     chains = _fixed_chains(parents, kinds)
     node_positions = _smooth_chains(node_positions, chains, smooth_window)
     if extend_ends:
+        t_extension = time.perf_counter()
         node_positions, parents, kinds, node_thickness = _extend_ends(
             node_positions, parents, kinds, node_thickness, solid, surface
         )
+        timings["tree.extension"] = time.perf_counter() - t_extension
     segments = _segments(parents, kinds, node_positions)
 
     return GeometricSkeleton(
@@ -245,7 +255,7 @@ def build_skeleton_tree(
         root=0,
         solid=solid,
         curve=curve,
-        timings={"tree": time.perf_counter() - t0},
+        timings={"tree": time.perf_counter() - t0, **timings},
     )
 
 
@@ -565,31 +575,28 @@ def _smooth_chains(positions: np.ndarray, chains: list[np.ndarray], window: int)
     return out
 
 
-def _region_boundary(surface: _SolidSurface, lo, hi, first_center, size, point, reach) -> np.ndarray:
-    """Box-local indices (N, 3), C order, of the voxels on the boundary of solid ∩ ball(point, reach) ∩ box [lo, hi).
+@dataclass(frozen=True)
+class _BallRuns:
+    """The ball's voxel runs along k in the columns of a box that meet it (C order of the columns).
 
-    :func:`_extend_ends` maximises a convex score (distance from the anchor plus distance along the
-    limb) over that region. Along any grid line a convex function of a voxel inside the region is
-    at most that of one of its two neighbours, so walking uphill ends on the region's boundary:
-    the boundary holds the region's maximum while far fewer voxels than the whole box (the boxes
-    of thick limbs hold millions of voxels at fine grids). The extension's other filters (in front
-    of the end, farther from the anchor) then act on the boundary only, so where they reject the
-    maximum the runner-up may differ from a search of the whole region (the posed benchmark's
-    joint errors did not move by more than 0.03 % of height).
-
-    A region voxel is on the boundary when a face neighbour is not in the region: it is background
-    (the voxel is in ``surface.inside``), or outside the ball or the box (the voxel is on the ball's
-    shell). Both are found column by column without sweeping the box, in O(reach^2) work plus the
-    output. Along a k column the ball is one run of voxels (the squared distance along k, rounded,
-    is unimodal in k, and its rounded sum with the column's part is monotone in it). A voxel of the
-    run is on the shell when it ends the run or lies outside the run of one of the four neighbouring
-    columns, so each run splits into a low shell part, a middle and a high shell part: the boundary
-    is the object voxels of the shell parts and the ``surface.inside`` voxels of the middle, which a
-    binary search of their sorted linear indices yields. Every in-ball test is the same
-    floating-point expression that a dense test of the box evaluates, so the set is exactly the
-    dense definition's.
+    ``ii``, ``jj`` (C,) int64 box-local column indices; ``first``, ``last`` (C,) int64 the run's
+    box-local k range (inclusive); ``low_end`` and ``high_start`` (C,) int64 split it into the low
+    shell part ``[first, low_end]``, the middle ``[low_end + 1, high_start)`` and the high shell part
+    ``[high_start, last]`` (see :func:`_region_boundary`). ``base`` (C,) int64 is the grid's linear
+    C-order index of box-local k = 0 in each column.
     """
-    occupancy, shape = surface.occupancy, surface.shape
+
+    ii: np.ndarray
+    jj: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+    low_end: np.ndarray
+    high_start: np.ndarray
+    base: np.ndarray
+
+
+def _ball_runs(shape, lo, hi, first_center, size, point, reach) -> _BallRuns:
+    """Runs of ball(point, reach) ∩ box [lo, hi) along k, for a grid of ``shape``; see :func:`_region_boundary`."""
     lo, hi = np.asarray(lo, dtype=np.int64), np.asarray(hi, dtype=np.int64)
     n = hi - lo
     axes = [(first_center[a] + size * np.arange(n[a]) - point[a]) ** 2 for a in range(3)]
@@ -632,19 +639,183 @@ def _region_boundary(surface: _SolidSurface, lo, hi, first_center, size, point, 
     first, last = first[ii, jj], last[ii, jj]
     low_end = np.maximum(first, np.minimum(last, common_first[ii, jj] - 1))
     high_start = np.maximum(low_end + 1, np.minimum(last, np.maximum(first, common_last[ii, jj] + 1)))
-    base = ((ii + lo[0]) * shape[1] + (jj + lo[1])) * shape[2] + lo[2]  # linear index of k = 0 in the box
-    # Per column, three consecutive segments of linear indices: low shell, middle, high shell.
+    base = ((ii + lo[0]) * shape[1] + (jj + lo[1])) * shape[2] + lo[2]
+    return _BallRuns(ii, jj, first, last, low_end, high_start, base)
+
+
+def _boundary_in_columns(surface: _SolidSurface, runs: _BallRuns, columns: np.ndarray) -> np.ndarray:
+    """Grid linear indices (N,) int64 of the region boundary's voxels in ``columns`` (ascending positions in ``runs``).
+
+    The output is ascending (C order) when ``columns`` is. Per column, three consecutive segments of
+    linear indices: the low shell part, the middle's ``surface.inside`` voxels, the high shell part.
+    """
+    first, last = runs.first[columns], runs.last[columns]
+    low_end, high_start, base = runs.low_end[columns], runs.high_start[columns], runs.base[columns]
     middle_from = np.searchsorted(surface.inside_linear, base + low_end + 1)
     middle_to = np.searchsorted(surface.inside_linear, base + high_start)
     starts = np.stack([base + first, middle_from, base + high_start], axis=1).ravel()
     counts = np.stack([low_end - first + 1, middle_to - middle_from, last - high_start + 1], axis=1).ravel()
-    gathered = np.tile([False, True, False], len(ii))
+    gathered = np.tile([False, True, False], len(first))
     step = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
     source = np.repeat(starts, counts) + step
     from_inside = np.repeat(gathered, counts)
     linear = np.where(from_inside, surface.inside_linear[np.where(from_inside, source, 0)], source)
-    linear = linear[from_inside | (occupancy.reshape(-1)[np.where(from_inside, 0, linear)] != 0)]
-    return np.stack(np.unravel_index(linear, tuple(shape)), axis=1) - lo
+    return linear[from_inside | (surface.occupancy.reshape(-1)[np.where(from_inside, 0, linear)] != 0)]
+
+
+def _region_boundary(surface: _SolidSurface, lo, hi, first_center, size, point, reach) -> np.ndarray:
+    """Box-local indices (N, 3), C order, of the voxels on the boundary of solid ∩ ball(point, reach) ∩ box [lo, hi).
+
+    :func:`_extend_ends` maximises a convex score (distance from the anchor plus distance along the
+    limb) over that region. Along any grid line a convex function of a voxel inside the region is
+    at most that of one of its two neighbours, so walking uphill ends on the region's boundary:
+    the boundary holds the region's maximum while far fewer voxels than the whole box (the boxes
+    of thick limbs hold millions of voxels at fine grids). The extension's other filters (in front
+    of the end, farther from the anchor) then act on the boundary only, so where they reject the
+    maximum the runner-up may differ from a search of the whole region (the posed benchmark's
+    joint errors did not move by more than 0.03 % of height).
+
+    A region voxel is on the boundary when a face neighbour is not in the region: it is background
+    (the voxel is in ``surface.inside``), or outside the ball or the box (the voxel is on the ball's
+    shell). Both are found column by column without sweeping the box, in O(reach^2) work plus the
+    output (:func:`_ball_runs`, :func:`_boundary_in_columns`). Along a k column the ball is one run
+    of voxels (the squared distance along k, rounded, is unimodal in k, and its rounded sum with the
+    column's part is monotone in it). A voxel of the run is on the shell when it ends the run or
+    lies outside the run of one of the four neighbouring columns, so each run splits into a low
+    shell part, a middle and a high shell part: the boundary is the object voxels of the shell parts
+    and the ``surface.inside`` voxels of the middle, which a binary search of their sorted linear
+    indices yields. Every in-ball test is the same floating-point expression that a dense test of
+    the box evaluates, so the set is exactly the dense definition's.
+    """
+    runs = _ball_runs(surface.shape, lo, hi, first_center, size, point, reach)
+    linear = _boundary_in_columns(surface, runs, np.arange(len(runs.ii)))
+    return np.stack(np.unravel_index(linear, tuple(surface.shape)), axis=1) - np.asarray(lo, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class _EndSearch:
+    """Where :func:`_extension_target` looks for end node ``end``'s extremity.
+
+    ``anchor``: the node the limb leaves the tree at (its connection node); ``direction`` (3,): unit
+    direction of the chain's last stretch; ``reach`` [mesh units]: the search ball's radius.
+    """
+
+    end: int
+    anchor: int
+    direction: np.ndarray
+    reach: float
+
+
+def _end_search(end, positions, thickness, parent_list, is_connection, size, window) -> _EndSearch | None:
+    """The search of end node ``end``, or None when the chain's last stretch has no direction.
+
+    See :func:`_extend_ends`; ``window`` is (window_voxels * ``size``, window_thickness).
+    """
+    back, walked, radius = end, 0.0, thickness[end]
+    while parent_list[back] >= 0 and walked < max(window[0], window[1] * radius):
+        walked += float(np.linalg.norm(positions[back] - positions[parent_list[back]]))
+        back = parent_list[back]
+        radius = max(radius, thickness[back])
+    anchor = back
+    while not is_connection[anchor] and parent_list[anchor] >= 0:
+        anchor = parent_list[anchor]
+    direction = positions[end] - positions[back]
+    norm = np.linalg.norm(direction)
+    if norm < 1e-12:
+        return None
+    return _EndSearch(end, anchor, direction / norm, 2.0 * radius + 3.0 * size)
+
+
+_TRIED_TARGETS = 16
+"""Best-scored candidates whose straight line from the end node is tested before an end is left as it is."""
+
+_UNPRUNED_COLUMNS = 512
+"""Box columns up to which an end's region boundary is gathered whole, without bounding its columns first."""
+
+
+def _extension_target(search: _EndSearch, positions, solid, surface, *, weights, min_cos) -> np.ndarray | None:
+    """The point [mesh units] (3,) that ``search.end`` extends to, or None (see :func:`_extend_ends`).
+
+    ``weights`` is (anchor_weight, along_weight). Reads its arguments only, so ends can be searched
+    concurrently.
+
+    Only the best :data:`_TRIED_TARGETS` candidates of the region boundary matter, so columns are
+    scored before their voxels: the score is convex, so along a column's run it is at most its value
+    at one of the run's two ends. Columns are gathered in order of falling bound, in growing chunks,
+    until the next bound is below the 16th best score found. The candidates, their scores and their
+    order (score, then C order) are those of the whole boundary.
+    """
+    size = float(solid.voxel_size)
+    occupancy, shape = surface.occupancy, surface.shape
+    end, anchor, direction, reach = search.end, search.anchor, search.direction, search.reach
+    lo = np.maximum(solid.indices((positions[end] - reach)[None])[0], 0)
+    hi = np.minimum(solid.indices((positions[end] + reach)[None])[0] + 1, shape)
+    if np.any(hi <= lo):
+        return None
+    runs = _ball_runs(shape, lo, hi, solid.centers(lo[None])[0], size, positions[end], reach)
+    origin, point, anchor_point = np.asarray(solid.origin, dtype=np.float64), positions[end], positions[anchor]
+    here = float(np.linalg.norm(point - anchor_point))
+
+    def scored(linear):
+        """Score and the filters' verdict of grid voxels ``linear`` (N,) (C-order indices)."""
+        centers = origin + (np.stack(np.unravel_index(linear, tuple(shape)), axis=1) + 0.5) * size
+        offsets = centers - point
+        distance = np.linalg.norm(offsets, axis=1)
+        from_anchor = np.linalg.norm(centers - anchor_point, axis=1)
+        along = offsets[:, 0] * direction[0] + offsets[:, 1] * direction[1] + offsets[:, 2] * direction[2]
+        keep = (along >= min_cos * distance) & (distance > 0.5 * size) & (from_anchor > here)
+        return weights[0] * from_anchor + weights[1] * along, keep
+
+    column_count = len(runs.ii)
+    if column_count <= _UNPRUNED_COLUMNS:
+        by_bound, bound, margin = np.arange(column_count), np.full(column_count, np.inf), 0.0
+    else:
+        # The score at the run's two ends bounds each column (the score is convex along the column).
+        x = origin[0] + (runs.ii + lo[0] + 0.5) * size
+        y = origin[1] + (runs.jj + lo[1] + 0.5) * size
+        planar = (x - anchor_point[0]) ** 2 + (y - anchor_point[1]) ** 2
+        planar_along = (x - point[0]) * direction[0] + (y - point[1]) * direction[1]
+        bound = np.full(column_count, -np.inf)
+        for k in (runs.first, runs.last):
+            z = origin[2] + (k + lo[2] + 0.5) * size
+            column_score = weights[0] * np.sqrt(planar + (z - anchor_point[2]) ** 2)
+            bound = np.maximum(bound, column_score + weights[1] * (planar_along + (z - point[2]) * direction[2]))
+        # Rounding puts a voxel's computed score at most a few ulps above its column's computed bound.
+        margin = 1e-9 * (here + 4.0 * reach + size)
+        by_bound = np.argsort(-bound, kind="stable")
+    linear_parts, score_parts = [], []
+    cut, done, chunk = -np.inf, 0, max(_UNPRUNED_COLUMNS, column_count // 32, 1)
+    while done < len(by_bound) and bound[by_bound[done]] >= cut - margin:
+        columns = by_bound[done : done + chunk]
+        columns = np.sort(columns[bound[columns] >= cut - margin])
+        linear = _boundary_in_columns(surface, runs, columns)
+        score, keep = scored(linear)
+        linear_parts.append(linear[keep])
+        score_parts.append(score[keep])
+        done, chunk = done + chunk, 2 * chunk
+        kept_scores = np.concatenate(score_parts)
+        if kept_scores.size >= _TRIED_TARGETS:
+            cut = -np.partition(-kept_scores, _TRIED_TARGETS - 1)[_TRIED_TARGETS - 1]
+    if not linear_parts:
+        return None
+    linear, score = np.concatenate(linear_parts), np.concatenate(score_parts)
+    best = np.flatnonzero(score >= cut)  # everything when fewer than 16 were kept
+    best = best[np.lexsort((linear[best], -score[best]))][:_TRIED_TARGETS]
+    centers = origin + (np.stack(np.unravel_index(linear[best], tuple(shape)), axis=1) + 0.5) * size
+    offsets = centers - point
+    distance = np.linalg.norm(offsets, axis=1)
+    for i in range(len(best)):
+        samples = point + np.linspace(0.0, 1.0, int(distance[i] / (0.5 * size)) + 2)[:, None] * offsets[i]
+        ijk = solid.indices(samples)
+        if np.all((ijk >= 0) & (ijk < shape)) and np.all(occupancy[tuple(ijk.T)] > 0):
+            return point + offsets[i] + 0.5 * size * offsets[i] / distance[i]
+    return None
+
+
+_PARALLEL_SEARCH_COLUMNS = 200_000
+"""Box columns (sum over the ends' searches) from which :func:`_extend_ends` searches on threads."""
+
+_MAX_SEARCH_THREADS = 16
 
 
 def _extend_ends(
@@ -676,55 +847,34 @@ def _extend_ends(
     the solid.
     """
     size = float(solid.voxel_size)
-    occupancy = np.asarray(solid.occupancy)
-    shape = np.array(occupancy.shape)
     parent_list = parents.tolist()
     is_connection = (kinds == NodeKind.CONNECTION).tolist()
     new_positions, new_parents, new_thickness = [], [], []
     kinds = kinds.copy()
     next_id = len(positions)
-    for end in np.flatnonzero(kinds == NodeKind.END).tolist():
-        if parent_list[end] < 0:
-            continue
-        back, walked, radius = end, 0.0, thickness[end]
-        while parent_list[back] >= 0 and walked < max(window_voxels * size, window_thickness * radius):
-            walked += float(np.linalg.norm(positions[back] - positions[parent_list[back]]))
-            back = parent_list[back]
-            radius = max(radius, thickness[back])
-        anchor = back
-        while not is_connection[anchor] and parent_list[anchor] >= 0:
-            anchor = parent_list[anchor]
-        direction = positions[end] - positions[back]
-        norm = np.linalg.norm(direction)
-        if norm < 1e-12:
-            continue
-        direction /= norm
-        reach = 2.0 * radius + 3.0 * size
-        lo = np.maximum(solid.indices((positions[end] - reach)[None])[0], 0)
-        hi = np.minimum(solid.indices((positions[end] + reach)[None])[0] + 1, shape)
-        if np.any(hi <= lo):
-            continue
-        local = _region_boundary(surface, lo, hi, solid.centers(lo[None])[0], size, positions[end], reach) + lo
-        centers = solid.centers(local)
-        offsets = centers - positions[end]
-        distance = np.linalg.norm(offsets, axis=1)
-        from_anchor = np.linalg.norm(centers - positions[anchor], axis=1)
-        here = float(np.linalg.norm(positions[end] - positions[anchor]))
-        along = offsets @ direction
-        keep = (along >= min_cos * distance) & (distance > 0.5 * size) & (from_anchor > here)
-        score = anchor_weight * from_anchor + along_weight * along
-        if not keep.any():
-            continue
-        target = None
-        kept = np.flatnonzero(keep)
-        if kept.size > 16:  # the 16 best in stable order need only the candidates tied with the 16th or better
-            kept = kept[-score[kept] <= np.partition(-score[kept], 15)[15]]
-        for i in kept[np.argsort(-score[kept], kind="stable")][:16]:
-            samples = positions[end] + np.linspace(0.0, 1.0, int(distance[i] / (0.5 * size)) + 2)[:, None] * offsets[i]
-            ijk = solid.indices(samples)
-            if np.all((ijk >= 0) & (ijk < shape)) and np.all(occupancy[tuple(ijk.T)] > 0):
-                target = positions[end] + offsets[i] + 0.5 * size * offsets[i] / distance[i]
-                break
+    window = (window_voxels * size, window_thickness)
+    searches = [
+        search
+        for end in np.flatnonzero(kinds == NodeKind.END).tolist()
+        if parent_list[end] >= 0
+        and (search := _end_search(end, positions, thickness, parent_list, is_connection, size, window)) is not None
+    ]
+
+    def target_of(search):
+        weights = (anchor_weight, along_weight)
+        return _extension_target(search, positions, solid, surface, weights=weights, min_cos=min_cos)
+
+    # Each search is independent, and mostly numpy work that releases the GIL. Statues at fine grids
+    # have hundreds of large searches; a few small ones cost less than the pool's start.
+    columns = sum((2.0 * search.reach / size) ** 2 for search in searches)
+    workers = min(len(searches), os.cpu_count() or 1, _MAX_SEARCH_THREADS)
+    if workers > 1 and columns >= _PARALLEL_SEARCH_COLUMNS:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            targets = list(pool.map(target_of, searches))
+    else:
+        targets = [target_of(search) for search in searches]
+    for search, target in zip(searches, targets, strict=True):
+        end = search.end
         if target is None:
             continue
         length = float(np.linalg.norm(target - positions[end]))

@@ -170,3 +170,16 @@ def test_rig_to_usd_rejects_a_bad_output_path_before_any_stage(mannequin, tmp_pa
     with pytest.raises(InputError, match=r"\.glb|does not exist"):
         rig_to_usd(mannequin.mesh, DEMO_BVH_PATH, tmp_path / name, device="cpu", on_stage=lambda s, t: ran.append(s))
     assert ran == [] and list(tmp_path.iterdir()) == []
+
+
+def test_max_voxels_reaches_the_grid_check_from_the_cli_and_rig_to_usd(tmp_path, capsys, mannequin):
+    """The grid limit that the too-large-grid error tells users to raise can be raised (and lowered)
+    from ``rig_to_usd`` and ``--max-voxels``; the refusal comes before any output is written."""
+    with pytest.raises(InputError, match=r"more than max_voxels=50,000"):
+        rig_to_usd(mannequin.mesh, DEMO_BVH_PATH, tmp_path / "r.usda", max_voxels=50_000, device="cpu")
+    out = tmp_path / "c.usda"
+    status = main(["demo", "-o", str(out), "--max-voxels", "50000"])
+    err = capsys.readouterr().err
+    assert status == 2 and "max_voxels=50,000" in err and not out.exists()
+    # The demo's grid at 0.65 % is about 1.5M voxels: a limit just above it rigs.
+    assert main(["-q", "demo", "-o", str(out), "--no-motion", "--max-voxels", "3000000"]) == 0 and out.is_file()

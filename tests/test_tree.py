@@ -434,6 +434,64 @@ def test_region_boundary_is_the_solid_ball_boundary(seed):
         np.testing.assert_array_equal(found, expected.reshape(-1, 3))
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_pruned_end_search_equals_the_whole_boundary_search(seed, monkeypatch):
+    """Bounding columns by the score at their runs' ends and gathering the best first finds the same
+    extension target as scoring the whole region boundary, on a sphere and on dense noise, while it
+    gathers fewer columns."""
+    rng = np.random.default_rng(seed)
+    shape = (30, 28, 26)
+    if seed % 2:
+        occupancy = (rng.random(shape) < 0.93).astype(np.uint8)
+    else:
+        ii, jj, kk = np.indices(shape)
+        occupancy = ((ii - 15.0) ** 2 + (jj - 13.5) ** 2 + (kk - 12.0) ** 2 <= 121).astype(np.uint8)
+    size, origin = rng.uniform(0.2, 1.5), rng.normal(size=3)
+    solid = VoxelGrid(occupancy, origin, size)
+    surface = tree_module._SolidSurface(solid)
+    gathered = []
+    boundary_in_columns = tree_module._boundary_in_columns
+
+    def counted(surface, runs, columns):
+        gathered[-1] += len(columns)
+        return boundary_in_columns(surface, runs, columns)
+
+    monkeypatch.setattr(tree_module, "_boundary_in_columns", counted)
+    found_targets = pruned_less = 0
+    for _ in range(15):
+        direction = rng.normal(size=3)
+        positions = np.stack([origin + rng.uniform(8, 20, size=3) * size, origin + rng.uniform(0, 28, size=3) * size])
+        search = tree_module._EndSearch(0, 1, direction / np.linalg.norm(direction), rng.uniform(3.0, 11.0) * size)
+        targets = []
+        for unpruned in (10**9, 0):
+            monkeypatch.setattr(tree_module, "_UNPRUNED_COLUMNS", unpruned)
+            gathered.append(0)
+            targets.append(
+                tree_module._extension_target(search, positions, solid, surface, weights=(1.0, 1.0), min_cos=0.0)
+            )
+        whole, pruned = targets
+        assert (whole is None) == (pruned is None)
+        if whole is not None:
+            np.testing.assert_array_equal(pruned, whole)
+            found_targets += 1
+        pruned_less += gathered[-1] < gathered[-2]
+    assert found_targets >= 5 and pruned_less >= 5
+
+
+def test_threaded_end_search_builds_the_same_tree(monkeypatch):
+    """Searching the ends on a thread pool gives the tree of the serial search."""
+    morphology = pytest.importorskip("skimage.morphology")
+    solid, _, _ = _capsule_star(size=72)
+    curve = morphology.skeletonize(solid).astype(np.uint8)
+    trees = []
+    for columns in (float("inf"), 0):
+        monkeypatch.setattr(tree_module, "_PARALLEL_SEARCH_COLUMNS", columns)
+        monkeypatch.setattr(tree_module.os, "cpu_count", lambda: 4)
+        trees.append(tree_module.build_skeleton_tree(*_grids(curve, solid)))
+    for name in ("positions", "parents", "kinds", "thickness"):
+        np.testing.assert_array_equal(getattr(trees[0], name), getattr(trees[1], name))
+
+
 def test_solid_surface_layers():
     """The two layers beside a solid's surface: background voxels touching it across a face (also outside
     the grid) and object voxels with a background face neighbour (the grid's faces count as background)."""
