@@ -18,7 +18,6 @@ and voxelize / thin / tree / skin / whole-pipeline times are reported (warm, bes
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import platform
@@ -170,11 +169,6 @@ def measure(
                 t_tree_dev, tree_dev = _best(
                     lambda: build_skeleton_tree(curve, solid, curve_voxels=curve_voxels, solid_device=solid_dev), 1
                 )
-                # The same tree with the end searches forced onto one thread (the pool's gain on this host).
-                with _serial_end_search():
-                    t_tree_serial, tree_serial = _best(
-                        lambda: build_skeleton_tree(curve, solid, curve_voxels=curve_voxels, solid_device=solid_dev), 1
-                    )
                 solid_dev = curve_dev = None  # free the grids before the next run
                 t_bounded, (_, bounded_dev) = _best(lambda: _resident(mesh, size, cuda, "bounded"), repeat)
                 bounded_curve = bounded_dev.numpy()
@@ -200,11 +194,6 @@ def measure(
                         and np.array_equal(tree.positions, tree_dev.positions)
                     ),
                     ends=len(tree.end_nodes),
-                    tree_device_lists_serial_ends=t_tree_serial,
-                    same_tree_serial_ends=bool(
-                        np.array_equal(tree_dev.parents, tree_serial.parents)
-                        and np.array_equal(tree_dev.positions, tree_serial.positions)
-                    ),
                     **{f"tree_device_lists_{k[5:]}": v for k, v in tree_dev.timings.items() if k.startswith("tree.")},
                 )
                 if np.prod(solid.shape) <= cpu_max_voxels:
@@ -339,19 +328,6 @@ def measure(
     return results
 
 
-@contextlib.contextmanager
-def _serial_end_search():
-    """Run the tree's end searches on one thread (``rigwarp.tree`` uses a pool on large searches)."""
-    import rigwarp.tree as tree_module
-
-    saved = tree_module._PARALLEL_SEARCH_COLUMNS
-    tree_module._PARALLEL_SEARCH_COLUMNS = float("inf")
-    try:
-        yield
-    finally:
-        tree_module._PARALLEL_SEARCH_COLUMNS = saved
-
-
 def first_use_order(mesh):
     """The same mesh with vertex ids renumbered in the order triangles first use them (faces keep their order)."""
     from rigwarp.mesh_io import as_mesh
@@ -379,9 +355,7 @@ def usd_index_save_seconds(faces: np.ndarray, path: str) -> dict:
 
 def _same(r: dict) -> str:
     """'yes' when CPU and CUDA (and the resident and bounded-loop CUDA runs) agreed; 'n/a' without a CPU twin."""
-    cuda_paths = all(
-        r.get(k, True) for k in ("same_resident", "same_bounded", "same_tree_device_lists", "same_tree_serial_ends")
-    )
+    cuda_paths = all(r.get(k, True) for k in ("same_resident", "same_bounded", "same_tree_device_lists"))
     if "same_curve" not in r:
         return "n/a (CPU twin skipped)" if cuda_paths else "NO (CUDA paths differ)"
     return "yes" if r["same_solid"] and r["same_curve"] and r["same_tree"] and cuda_paths else "NO"
@@ -393,7 +367,7 @@ def write_section(results: dict) -> None:
     rows = []
     for r in results["extract"]:
         if "error" in r:
-            rows.append([r["mesh"], r["tris"], 100 * r["size"], "error", r["error"][:60], *[""] * 10])
+            rows.append([r["mesh"], r["tris"], 100 * r["size"], "error", r["error"][:60], *[""] * 9])
             continue
         cpu_vt = r.get("cpu_voxelize", float("nan")) + r.get("cpu_thin", float("nan"))
         gpu_vt = r["cuda_resident_vox_thin"]
@@ -407,7 +381,6 @@ def write_section(results: dict) -> None:
                 1000 * gpu_vt,
                 1000 * r.get("cuda_read_back", float("nan")),
                 1000 * r.get("tree_device_lists", float("nan")),
-                1000 * r.get("tree_device_lists_serial_ends", float("nan")),
                 1000 * r["tree"],
                 1000 * cpu_vt,
                 cpu_vt / gpu_vt,
@@ -425,7 +398,6 @@ def write_section(results: dict) -> None:
         "vox+thin ms (GPU)",
         "read back ms",
         "tree ms (GPU lists)",
-        "same, ends on one thread ms",
         "tree ms (host lists)",
         "CPU vox+thin ms",
         "CPU/GPU",

@@ -236,6 +236,13 @@ def voxel_ids_at_kernel(cells: wp.array[wp.vec3i], voxel_index: wp.array3d[wp.in
 
 
 @wp.kernel
+def solid_voxels_of_kernel(ids: wp.array[wp.int32], solid_ijk: wp.array[wp.vec3i], ijk: wp.array[wp.vec3i]):
+    """Grid index (i, j, k) of each solid-voxel id (a gather, so the whole list need not leave the device)."""
+    tid = wp.tid()
+    ijk[tid] = solid_ijk[ids[tid]]
+
+
+@wp.kernel
 def seed_distances_kernel(
     pairs: wp.array[wp.int32],
     values: wp.array[wp.int32],

@@ -157,7 +157,6 @@ def skin_weights(
 
     voxel_size = float(grid.voxel_size)
     origin = np.asarray(grid.origin, dtype=np.float64)
-    solid_ijk = solid_ijk_wp.numpy()  # (S, 3) int32, C order of the grid: deterministic ids
     pair_count = solid_count * bone_count
     if pair_count >= 2**31 - 1:
         raise InputError(
@@ -170,7 +169,7 @@ def skin_weights(
     seg_ends = (ends - origin) / voxel_size
     bone_of_segment = np.searchsorted(bone_joint, segment_joint)
     seed_pairs, seed_values = _rasterize_bones(
-        seg_starts, seg_ends, bone_of_segment, bone_count, shape, voxel_index_wp, solid_ijk, max_radius, device
+        seg_starts, seg_ends, bone_of_segment, bone_count, shape, voxel_index_wp, solid_ijk_wp, max_radius, device
     )
 
     distance = _geodesic_distances(
@@ -347,6 +346,21 @@ def _voxel_ids_at(cells: np.ndarray, voxel_index_wp: wp.array, device) -> np.nda
     return ids.numpy().astype(np.int64)
 
 
+def _solid_voxels_of(ids: np.ndarray, solid_ijk_wp: wp.array, device) -> np.ndarray:
+    """Grid indices (N, 3) int32 of solid-voxel ids (N,), gathered on the device (the list stays there)."""
+    if len(ids) == 0:
+        return np.zeros((0, 3), dtype=np.int32)
+    ijk = wp.empty(len(ids), dtype=wp.vec3i, device=device)
+    wp.launch(
+        _kernels.solid_voxels_of_kernel,
+        dim=len(ids),
+        inputs=[wp.array(np.asarray(ids, dtype=np.int32), dtype=wp.int32, device=device), solid_ijk_wp],
+        outputs=[ijk],
+        device=device,
+    )
+    return ijk.numpy().reshape(-1, 3)
+
+
 def _extent(mesh: Mesh, vertices: np.ndarray) -> float:
     """The mesh's extent [mesh units] (largest bounding-box edge of its used vertices); 1 if degenerate."""
     extent = mesh.extent if len(mesh.faces) else _extent_of(vertices)
@@ -391,7 +405,7 @@ def _rasterize_bones(
     bone_count: int,
     shape: tuple[int, int, int],
     voxel_index_wp: wp.array,
-    solid_ijk: np.ndarray,
+    solid_ijk_wp: wp.array,
     max_radius: int,
     device,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -431,7 +445,7 @@ def _rasterize_bones(
         nearest = _nearest_solid_voxels(points, voxel_index_wp, max_radius, device)
         found = nearest >= 0
         points, info, nearest = points[found], info[found], nearest[found].astype(np.int64)
-        gap = np.linalg.norm(points - (solid_ijk[nearest] + 0.5), axis=1)
+        gap = np.linalg.norm(points - (_solid_voxels_of(nearest, solid_ijk_wp, device) + 0.5), axis=1)
         seg_of = info[:, 0].astype(np.int64)
         reach = info[:, 1]
         keep = gap <= reach
@@ -446,7 +460,7 @@ def _rasterize_bones(
         segments = np.concatenate([segments, seg_of[keep]])
     if len(voxel_ids) == 0:
         return np.zeros(0, np.int32), np.zeros(0, np.int32)
-    centres = solid_ijk[voxel_ids] + 0.5
+    centres = _solid_voxels_of(voxel_ids, solid_ijk_wp, device) + 0.5
     # Distance of each seed voxel's centre to its segment, rounded to fixed point on the host (float64).
     a, b = seg_starts[segments], seg_ends[segments]
     axis = b - a

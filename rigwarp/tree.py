@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import itertools
 import logging
-import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -595,6 +593,26 @@ class _BallRuns:
     base: np.ndarray
 
 
+def _settled_run_end(end, column, depth, limit, nearest, sign) -> np.ndarray:
+    """Each column's run end (C,) int64 moved by unit steps until it is exact (see :func:`_ball_runs`).
+
+    ``sign`` -1 settles the low ends, +1 the high ends: an end moves outward (by ``sign``) while the
+    next voxel is in the ball (``column + depth[k] <= limit``, the dense test's expression) and inward
+    while it is not in the ball itself, never past ``nearest`` (the ball's deepest k). A column that
+    does not move in a step never moves again, so each step looks only at the columns that just moved.
+    """
+    end = end.copy()
+    last_k = len(depth) - 1
+    moving = np.arange(end.size)
+    while moving.size:
+        k, part = end[moving], column[moving]
+        outward = (k != (0 if sign < 0 else last_k)) & (part + depth[np.clip(k + sign, 0, last_k)] <= limit)
+        inward = ~outward & (sign * (k - nearest) >= 0) & ~(part + depth[np.clip(k, 0, last_k)] <= limit)
+        end[moving] = k + sign * (outward.astype(np.int64) - inward)
+        moving = moving[outward | inward]
+    return end
+
+
 def _ball_runs(shape, lo, hi, first_center, size, point, reach) -> _BallRuns:
     """Runs of ball(point, reach) ∩ box [lo, hi) along k, for a grid of ``shape``; see :func:`_region_boundary`."""
     lo, hi = np.asarray(lo, dtype=np.int64), np.asarray(hi, dtype=np.int64)
@@ -605,33 +623,22 @@ def _ball_runs(shape, lo, hi, first_center, size, point, reach) -> _BallRuns:
     depth = axes[2]
     nearest = int(np.argmin(depth))
 
-    def in_ball(k):
-        return column + depth[np.clip(k, 0, n[2] - 1)] <= limit
-
     # In-ball run [first, last] of every column: the real-valued solution, then exact unit steps.
     centre = (point[2] - first_center[2]) / size
     half = np.sqrt(np.maximum(limit - column, 0.0)) / size
     first = np.clip(np.ceil(centre - half), 0, nearest).astype(np.int64)
     last = np.clip(np.floor(centre + half), nearest, n[2] - 1).astype(np.int64)
-    while True:
-        down = (first > 0) & in_ball(first - 1)
-        up = ~down & (first <= nearest) & ~in_ball(first)
-        if not (down.any() or up.any()):
-            break
-        first = first - down + up
-    while True:
-        up = (last < n[2] - 1) & in_ball(last + 1)
-        down = ~up & (last >= nearest) & ~in_ball(last)
-        if not (down.any() or up.any()):
-            break
-        last = last + up - down
-    empty = ~in_ball(np.full(column.shape, nearest))
+    first = _settled_run_end(first.ravel(), column.ravel(), depth, limit, nearest, -1).reshape(column.shape)
+    last = _settled_run_end(last.ravel(), column.ravel(), depth, limit, nearest, 1).reshape(column.shape)
+    empty = column + depth[nearest] > limit
     first = np.where(empty, n[2], first)
     last = np.where(empty, -1, last)
 
     # The four face-neighbour columns' runs (outside the box: empty), intersected.
-    pf = np.pad(first, 1, constant_values=n[2])
-    pl = np.pad(last, 1, constant_values=-1)
+    pf = np.full((n[0] + 2, n[1] + 2), n[2], dtype=np.int64)
+    pf[1:-1, 1:-1] = first
+    pl = np.full((n[0] + 2, n[1] + 2), -1, dtype=np.int64)
+    pl[1:-1, 1:-1] = last
     common_first = np.maximum.reduce([pf[:-2, 1:-1], pf[2:, 1:-1], pf[1:-1, :-2], pf[1:-1, 2:]])
     common_last = np.minimum.reduce([pl[:-2, 1:-1], pl[2:, 1:-1], pl[1:-1, :-2], pl[1:-1, 2:]])
 
@@ -706,14 +713,15 @@ class _EndSearch:
     reach: float
 
 
-def _end_search(end, positions, thickness, parent_list, is_connection, size, window) -> _EndSearch | None:
+def _end_search(end, positions, thickness, parent_list, edge_length, is_connection, size, window) -> _EndSearch | None:
     """The search of end node ``end``, or None when the chain's last stretch has no direction.
 
-    See :func:`_extend_ends`; ``window`` is (window_voxels * ``size``, window_thickness).
+    See :func:`_extend_ends`; ``edge_length`` [mesh units] is each node's distance to its parent
+    (a list), ``window`` is (window_voxels * ``size``, window_thickness).
     """
     back, walked, radius = end, 0.0, thickness[end]
     while parent_list[back] >= 0 and walked < max(window[0], window[1] * radius):
-        walked += float(np.linalg.norm(positions[back] - positions[parent_list[back]]))
+        walked += edge_length[back]
         back = parent_list[back]
         radius = max(radius, thickness[back])
     anchor = back
@@ -736,8 +744,7 @@ _UNPRUNED_COLUMNS = 512
 def _extension_target(search: _EndSearch, positions, solid, surface, *, weights, min_cos) -> np.ndarray | None:
     """The point [mesh units] (3,) that ``search.end`` extends to, or None (see :func:`_extend_ends`).
 
-    ``weights`` is (anchor_weight, along_weight). Reads its arguments only, so ends can be searched
-    concurrently.
+    ``weights`` is (anchor_weight, along_weight).
 
     Only the best :data:`_TRIED_TARGETS` candidates of the region boundary matter, so columns are
     scored before their voxels: the score is convex, so along a column's run it is at most its value
@@ -758,11 +765,12 @@ def _extension_target(search: _EndSearch, positions, solid, surface, *, weights,
 
     def scored(linear):
         """Score and the filters' verdict of grid voxels ``linear`` (N,) (C-order indices)."""
-        centers = origin + (np.stack(np.unravel_index(linear, tuple(shape)), axis=1) + 0.5) * size
-        offsets = centers - point
-        distance = np.linalg.norm(offsets, axis=1)
-        from_anchor = np.linalg.norm(centers - anchor_point, axis=1)
-        along = offsets[:, 0] * direction[0] + offsets[:, 1] * direction[1] + offsets[:, 2] * direction[2]
+        centers = [origin[a] + (index + 0.5) * size for a, index in enumerate(np.unravel_index(linear, tuple(shape)))]
+        offsets = [centers[a] - point[a] for a in range(3)]
+        distance = np.sqrt(offsets[0] * offsets[0] + offsets[1] * offsets[1] + offsets[2] * offsets[2])
+        to_anchor = [centers[a] - anchor_point[a] for a in range(3)]
+        from_anchor = np.sqrt(to_anchor[0] * to_anchor[0] + to_anchor[1] * to_anchor[1] + to_anchor[2] * to_anchor[2])
+        along = offsets[0] * direction[0] + offsets[1] * direction[1] + offsets[2] * direction[2]
         keep = (along >= min_cos * distance) & (distance > 0.5 * size) & (from_anchor > here)
         return weights[0] * from_anchor + weights[1] * along, keep
 
@@ -812,12 +820,6 @@ def _extension_target(search: _EndSearch, positions, solid, surface, *, weights,
     return None
 
 
-_PARALLEL_SEARCH_COLUMNS = 200_000
-"""Box columns (sum over the ends' searches) from which :func:`_extend_ends` searches on threads."""
-
-_MAX_SEARCH_THREADS = 16
-
-
 def _extend_ends(
     positions,
     parents,
@@ -853,26 +855,21 @@ def _extend_ends(
     kinds = kinds.copy()
     next_id = len(positions)
     window = (window_voxels * size, window_thickness)
+    edge_length = np.linalg.norm(positions - positions[np.maximum(parents, 0)], axis=1).tolist()
     searches = [
         search
         for end in np.flatnonzero(kinds == NodeKind.END).tolist()
         if parent_list[end] >= 0
-        and (search := _end_search(end, positions, thickness, parent_list, is_connection, size, window)) is not None
+        and (search := _end_search(end, positions, thickness, parent_list, edge_length, is_connection, size, window))
+        is not None
     ]
 
-    def target_of(search):
-        weights = (anchor_weight, along_weight)
-        return _extension_target(search, positions, solid, surface, weights=weights, min_cos=min_cos)
-
-    # Each search is independent, and mostly numpy work that releases the GIL. Statues at fine grids
-    # have hundreds of large searches; a few small ones cost less than the pool's start.
-    columns = sum((2.0 * search.reach / size) ** 2 for search in searches)
-    workers = min(len(searches), os.cpu_count() or 1, _MAX_SEARCH_THREADS)
-    if workers > 1 and columns >= _PARALLEL_SEARCH_COLUMNS:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            targets = list(pool.map(target_of, searches))
-    else:
-        targets = [target_of(search) for search in searches]
+    weights = (anchor_weight, along_weight)
+    # Serial on purpose: a thread pool over the ends was 2-3x slower on a 16-core host (the searches'
+    # numpy calls are too short to run outside the GIL), measured in BENCHMARKS.md's gpu section.
+    targets = [
+        _extension_target(search, positions, solid, surface, weights=weights, min_cos=min_cos) for search in searches
+    ]
     for search, target in zip(searches, targets, strict=True):
         end = search.end
         if target is None:

@@ -478,20 +478,6 @@ def test_pruned_end_search_equals_the_whole_boundary_search(seed, monkeypatch):
     assert found_targets >= 5 and pruned_less >= 5
 
 
-def test_threaded_end_search_builds_the_same_tree(monkeypatch):
-    """Searching the ends on a thread pool gives the tree of the serial search."""
-    morphology = pytest.importorskip("skimage.morphology")
-    solid, _, _ = _capsule_star(size=72)
-    curve = morphology.skeletonize(solid).astype(np.uint8)
-    trees = []
-    for columns in (float("inf"), 0):
-        monkeypatch.setattr(tree_module, "_PARALLEL_SEARCH_COLUMNS", columns)
-        monkeypatch.setattr(tree_module.os, "cpu_count", lambda: 4)
-        trees.append(tree_module.build_skeleton_tree(*_grids(curve, solid)))
-    for name in ("positions", "parents", "kinds", "thickness"):
-        np.testing.assert_array_equal(getattr(trees[0], name), getattr(trees[1], name))
-
-
 def test_solid_surface_layers():
     """The two layers beside a solid's surface: background voxels touching it across a face (also outside
     the grid) and object voxels with a background face neighbour (the grid's faces count as background)."""
