@@ -384,3 +384,19 @@ def test_blend_weights_kernel_matches_the_formula_and_fills_rows_like_finish_row
     np.testing.assert_allclose(weights.numpy(), expected_weights, atol=1e-6)
     np.testing.assert_allclose(weights.numpy().sum(axis=1), 1.0, atol=1e-6)
     assert (np.diff(weights.numpy(), axis=1) <= 1e-7).all()
+
+
+def test_solid_voxels_of_gathers_the_listed_grid_indices(device):
+    """The seed voxels' grid indices are gathered on the device, equal to indexing the whole solid list."""
+    import warp as wp
+
+    from rigwarp.skin import _index_solid, _solid_voxels_of
+
+    rng = np.random.default_rng(3)
+    occupancy = (rng.random((9, 7, 5)) < 0.4).astype(np.uint8)
+    _, solid_ijk = _index_solid(wp.array(occupancy, dtype=wp.uint8, device=device), device)
+    listed = solid_ijk.numpy()
+    np.testing.assert_array_equal(listed, np.argwhere(occupancy))  # ids in C order of the grid
+    ids = rng.integers(0, len(listed), size=40)
+    np.testing.assert_array_equal(_solid_voxels_of(ids, solid_ijk, device), listed[ids])
+    assert _solid_voxels_of(np.zeros(0, np.int64), solid_ijk, device).shape == (0, 3)
