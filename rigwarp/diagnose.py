@@ -77,7 +77,8 @@ def estimate_stage_bytes(
     The model counts the arrays each stage allocates (see the stage modules): voxelize keeps an
     int32 crossing count per voxel (and an int32 touch count for the winding test) plus the uint8
     result; thin a padded uint8 copy and two int32 candidate lists of the solid voxels; tree four
-    boolean grids around the distance query; skin an int32 voxel index grid, the solid voxels'
+    boolean grids around the distance query on the host and, for a solid on CUDA, the uint16 line
+    gaps of the distance kernels (:mod:`rigwarp.distance`) beside the solid on the device; skin an int32 voxel index grid, the solid voxels'
     coordinates and, per (solid voxel, bone) pair, int32 distances, stamps and two frontiers. The
     solid grid (uint8) is held from voxelize to the end. Mesh, rig and USD buffers are not counted.
 
@@ -106,7 +107,7 @@ def estimate_stage_bytes(
     return {
         "voxelize": (voxels, per_voxel * voxels + voxels),
         "thin": (held + padded + voxels, padded + 2 * 4 * solid),
-        "tree": (held + voxels + 4 * padded, 0),
+        "tree": (held + voxels + 4 * padded, held + 2 * voxels),
         "skin": (held + 4 * voxels + 12 * solid + 8 * pairs, 4 * voxels + 12 * solid + 16 * pairs),
     }
 

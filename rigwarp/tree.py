@@ -19,6 +19,7 @@ import warp as wp
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
+from rigwarp.distance import GAP_LIMIT, background_distance_at
 from rigwarp.errors import InputError, SkeletonError
 from rigwarp.types import GeometricSkeleton, NodeKind, Segment, VoxelGrid
 from rigwarp.voxel_lists import object_voxels, surface_layers
@@ -364,30 +365,42 @@ _FAST_KDTREE = {"leafsize": 32, "balanced_tree": False, "compact_nodes": False}
 
 
 class _SolidSurface:
-    """A solid's occupancy on the host with the two voxel layers of its surface, found once per tree.
+    """A solid's occupancy on the host with the voxel layers of its surface, found once per tree.
 
-    ``outside`` (N, 3) int64: background voxels with an object face neighbour (grid indices; they
-    may lie one layer outside the grid, where everything counts as background). ``inside`` (M, 3)
-    int64: object voxels with a background (or out-of-grid) face neighbour, and ``inside_linear``
-    (M,) int64 their linear C-order indices into the grid, ascending. See
-    :func:`rigwarp.voxel_lists.surface_layers`.
+    ``inside`` (M, 3) int64: object voxels with a background (or out-of-grid) face neighbour, and
+    ``inside_linear`` (M,) int64 their linear C-order indices into the grid, ascending (for the end
+    extension). ``outside`` (N, 3) int64: background voxels with an object face neighbour (grid
+    indices; they may lie one layer outside the grid, where everything counts as background), for
+    the host's thickness query. See :func:`rigwarp.voxel_lists.surface_layers`.
+
+    With the solid still on a CUDA device (``device_occupancy``), the layers are listed there and
+    the thickness is computed there too (:func:`rigwarp.distance.background_distance_at`), so
+    ``outside`` is not listed; ``device_occupancy`` is then kept, else it is None.
     """
 
     def __init__(self, solid: VoxelGrid, device_occupancy=None):
         self.occupancy = np.ascontiguousarray(solid.occupancy)
         self.shape = np.array(self.occupancy.shape)
-        self.outside, self.inside = surface_layers(self.occupancy if device_occupancy is None else device_occupancy)
+        on_cuda = device_occupancy is not None and device_occupancy.device.is_cuda and self.shape[2] < GAP_LIMIT
+        self.device_occupancy = device_occupancy if on_cuda else None
+        self.outside, self.inside = surface_layers(
+            self.occupancy if device_occupancy is None else device_occupancy, outside=not on_cuda
+        )
         self.inside_linear = np.ravel_multi_index(self.inside.T, tuple(self.shape)).astype(np.int64)
 
 
 def _thickness_at(surface: _SolidSurface, ijk: np.ndarray) -> np.ndarray:
     """Distance [voxels] from each voxel centre ``ijk`` (N, 3) to the nearest background voxel centre.
 
-    The nearest background voxel of an object voxel always touches the object across a face (else a
+    Voxels outside the grid count as background; a voxel outside the solid gets 0. On the host, the
+    nearest background voxel of an object voxel always touches the object across a face (else a
     step toward the object voxel would give a nearer background voxel), so a k-d tree of
     ``surface.outside`` gives the exact Euclidean distance transform at the asked voxels without the
-    dense transform of the whole grid; voxels outside the grid count as background.
+    dense transform of the whole grid. A solid on a CUDA device answers with
+    :func:`rigwarp.distance.background_distance_at`, which is exact too: the values are equal.
     """
+    if surface.device_occupancy is not None:
+        return background_distance_at(surface.device_occupancy, ijk)
     occupancy, shape = surface.occupancy, surface.shape
     out = np.zeros(len(ijk))
     if len(surface.outside) == 0:

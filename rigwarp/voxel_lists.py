@@ -51,11 +51,13 @@ def grid_from_voxels(linear: np.ndarray, shape: tuple[int, int, int]) -> np.ndar
     return grid
 
 
-def surface_layers(occupancy) -> tuple[np.ndarray, np.ndarray]:
+def surface_layers(occupancy, *, outside: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The voxels on either side of a solid's surface (face neighbours; outside the grid is background).
 
     Args:
         occupancy: (nx, ny, nz) solid, non-zero = object, as for :func:`object_voxels`.
+        outside: List the outside layer; False returns it empty (a CUDA grid then sends only the
+            inside layer to the host).
 
     Returns:
         ``outside`` (N, 3) int64: background voxels with an object face neighbour, as grid indices
@@ -67,8 +69,10 @@ def surface_layers(occupancy) -> tuple[np.ndarray, np.ndarray]:
     """
     _check_grid(occupancy)
     if _on_cuda(occupancy):
-        return _surface_layers_warp(occupancy)
-    return _surface_layers_numpy(_host(occupancy))
+        layers = _surface_layers_warp(occupancy, outside)
+    else:
+        layers = _surface_layers_numpy(_host(occupancy))
+    return (layers[0] if outside else np.zeros((0, 3), dtype=np.int64)), layers[1]
 
 
 def _check_grid(occupancy) -> None:
@@ -141,7 +145,7 @@ def _object_voxels_warp(grid: wp.array) -> np.ndarray:
     return linear.numpy()[:total].astype(np.int64)
 
 
-def _surface_layers_warp(grid: wp.array) -> tuple[np.ndarray, np.ndarray]:
+def _surface_layers_warp(grid: wp.array, outside_wanted: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """:func:`surface_layers` by Warp kernels on ``grid``'s device (3-D uint8); only the lists come back."""
     nx, ny, _ = grid.shape
     if grid.size == 0:
@@ -169,6 +173,6 @@ def _surface_layers_warp(grid: wp.array) -> tuple[np.ndarray, np.ndarray]:
         device=device,
     )
     return (
-        outside.numpy()[:outside_total].astype(np.int64),
+        outside.numpy()[:outside_total].astype(np.int64) if outside_wanted else np.zeros((0, 3), dtype=np.int64),
         inside.numpy()[:inside_total].astype(np.int64),
     )

@@ -22,9 +22,10 @@ KERNEL_MODULES = (
     "rigwarp.kernels.voxelize",
     "rigwarp.kernels.thin",
     "rigwarp.kernels.surface",
+    "rigwarp.kernels.distance",
     "rigwarp.kernels.skin",
 )
-CUDA_ONLY_MODULES = ("rigwarp.kernels.topology", "rigwarp.kernels.surface")
+CUDA_ONLY_MODULES = ("rigwarp.kernels.topology", "rigwarp.kernels.surface", "rigwarp.kernels.distance")
 """Modules only CUDA runs use (on the CPU, numpy does their job faster than one Warp thread)."""
 
 

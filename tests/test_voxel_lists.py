@@ -132,3 +132,13 @@ def test_lists_reject_grids_that_are_not_3d_uint8():
         for lister in (object_voxels, surface_layers):
             with pytest.raises(InputError, match="voxel grid must be"):
                 lister(bad)
+
+
+def test_surface_layers_can_leave_the_outside_layer_out(device):
+    """``outside=False`` (the tree on CUDA, whose thickness needs no outside list) returns it empty and
+    the same inside layer."""
+    for grid in _grids():
+        on_device = wp.array(grid, dtype=wp.uint8, device=device)
+        outside, inside = surface_layers(on_device, outside=False)
+        assert outside.shape == (0, 3)
+        np.testing.assert_array_equal(inside, surface_layers(grid)[1])
