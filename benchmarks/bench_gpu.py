@@ -413,8 +413,9 @@ def write_section(results: dict) -> None:
         "to a device synchronization; read back is getting both grids to the host as the pipeline does "
         "for the tree: the solid copied into pinned memory (`rigwarp.device.to_host`), the curve rebuilt from "
         "its voxel list. tree (GPU lists) is the pipeline's "
-        "tree: the curve voxels and the solid's surface layers listed on the GPU "
-        "(`rigwarp.voxel_lists`), the rest on the host; tree (host lists) lists them with numpy. "
+        "tree: the curve voxels and the solid's inside surface layer listed on the GPU "
+        "(`rigwarp.voxel_lists`) and the curve voxels' thickness computed there (`rigwarp.distance`), the "
+        "rest on the host; tree (host lists) does it all on the host (numpy lists, k-d tree thickness). "
         "CPU == CUDA also checks the resident run, the host-driven bounded thinning loop and the two "
         "trees.\n\n" + markdown_table(header, rows)
     )
