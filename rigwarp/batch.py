@@ -93,6 +93,7 @@ class BatchJob:
         limbs: Tag -> end-node id or point [mesh units]; ``None`` proposes them automatically.
         voxel_size: Voxel edge as a fraction of the model's largest extent; ``None`` for the default.
         device: Warp device for this row; ``None`` for the worker's default.
+        max_voxels: Largest grid allowed, as for :func:`rigwarp.pipeline.rig_to_usd`.
     """
 
     index: int
@@ -102,6 +103,7 @@ class BatchJob:
     limbs: dict[str, int | tuple[float, float, float]] | None = None
     voxel_size: float | None = None
     device: str | None = None
+    max_voxels: int = 512**3
 
 
 @dataclass
@@ -200,6 +202,7 @@ def read_manifest(
     skeleton: str | os.PathLike | None = None,
     output_dir: str | os.PathLike | None = None,
     device: str | None = None,
+    max_voxels: int = 512**3,
 ) -> list[BatchJob]:
     """Read and resolve a batch manifest (see the module docstring for its columns).
 
@@ -208,6 +211,7 @@ def read_manifest(
         skeleton: Skeleton file for rows that name none (relative to the working folder).
         output_dir: Folder for relative and default outputs; ``None`` uses the manifest's folder.
         device: Warp device of every job (``None``: each worker's default).
+        max_voxels: Largest grid of every job (see :func:`rigwarp.pipeline.rig_to_usd`).
 
     Returns:
         One job per row, in manifest order.
@@ -216,6 +220,8 @@ def read_manifest(
         InputError: If the manifest is missing or malformed, a row has an unknown column, no mesh,
             no skeleton (and no default), a bad ``limbs`` or ``voxel_size``, or two rows share an output.
     """
+    if isinstance(max_voxels, bool) or not isinstance(max_voxels, int) or max_voxels < 1:
+        raise InputError(f"--max-voxels must be a whole number >= 1, got {max_voxels!r}")
     path = Path(manifest_path)
     if not path.is_file():
         raise InputError(f"{path}: no such manifest file")
@@ -266,6 +272,7 @@ def read_manifest(
                 limbs=_parse_limbs(row.get("limbs"), where),
                 voxel_size=voxel_size,
                 device=device,
+                max_voxels=max_voxels,
             )
         )
     return jobs
@@ -326,9 +333,8 @@ def _rig_and_write(job: BatchJob, device: str | None) -> tuple[str, dict[str, fl
     voxel = {} if job.voxel_size is None else {"voxel_size": job.voxel_size}
     job.output.parent.mkdir(parents=True, exist_ok=True)
     # One extraction: rig_to_usd labels missing limbs itself and picks USD or glTF by the suffix.
-    result = rig_to_usd(
-        mesh, logic, job.output, limbs="auto" if job.limbs is None else job.limbs, device=device, **voxel
-    )
+    limbs = "auto" if job.limbs is None else job.limbs
+    result = rig_to_usd(mesh, logic, job.output, limbs=limbs, max_voxels=job.max_voxels, device=device, **voxel)
     timings = dict(result.timings)
     frames = 0 if result.animation is None else result.animation.frame_count
     picks = ", ".join(f"{tag}={node}" for tag, node in result.rig.limb_nodes.items())
@@ -373,6 +379,7 @@ def run_batch(
     device: str | None = None,
     resume: bool = True,
     on_row=None,
+    max_voxels: int = 512**3,
 ) -> list[BatchRow]:
     """Rig every row of a manifest, ``jobs`` rows at a time (see the module docstring).
 
@@ -384,6 +391,7 @@ def run_batch(
         device: Warp device for every row; ``"cuda"`` spreads the workers over the GPUs.
         resume: Skip rows whose output exists and is newer than their inputs.
         on_row: Called with each finished :class:`BatchRow` (skipped ones first), for progress.
+        max_voxels: Largest grid of every row (see :func:`rigwarp.pipeline.rig_to_usd`).
 
     Returns:
         One row per manifest row, in manifest order.
@@ -394,7 +402,7 @@ def run_batch(
     """
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise InputError(f"-j/--jobs must be a whole number >= 1, got {jobs!r}")
-    batch = read_manifest(manifest_path, skeleton=skeleton, output_dir=output_dir, device=device)
+    batch = read_manifest(manifest_path, skeleton=skeleton, output_dir=output_dir, device=device, max_voxels=max_voxels)
     rows: dict[int, BatchRow] = {}
     pending: list[BatchJob] = []
     for job in batch:

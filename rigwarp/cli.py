@@ -243,6 +243,7 @@ def _cmd_batch(args, say: _Printer) -> int:
         device=args.device,
         resume=not args.no_resume,
         on_row=on_row,
+        max_voxels=args.max_voxels,
     )
     say(format_summary(rows))
     if args.json:
@@ -344,6 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default=None, help="Warp device per worker: cpu or cuda")
     p.add_argument("--strict-device", action="store_true", help="fail where the CUDA device asked for is absent")
     p.add_argument("--no-resume", action="store_true", help="redo rows whose output is already up to date")
+    p.add_argument("--max-voxels", type=int, default=512**3, help="largest grid of every row (default 512^3)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
 
     p = sub.add_parser("warmup", help="compile rigwarp's Warp kernels once (first run after an install)")

@@ -78,8 +78,9 @@ def estimate_stage_bytes(
     int32 crossing count per voxel (and an int32 touch count for the winding test) plus the uint8
     result; thin a padded uint8 copy and two int32 candidate lists of the solid voxels; tree four
     boolean grids around the distance query on the host and, for a solid on CUDA, the uint16 line
-    gaps of the distance kernels (:mod:`rigwarp.distance`) beside the solid on the device; skin an int32 voxel index grid, the solid voxels'
-    coordinates and, per (solid voxel, bone) pair, int32 distances, stamps and two frontiers. The
+    gaps of the distance kernels (:mod:`rigwarp.distance`) beside the solid on the device; skin an
+    int32 voxel index grid, the solid voxels' coordinates and, per (solid voxel, bone) pair, int32
+    distances, stamps and two frontiers. The
     solid grid (uint8) is held from voxelize to the end. Mesh, rig and USD buffers are not counted.
 
     Args:

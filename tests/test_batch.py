@@ -119,3 +119,21 @@ def test_rig_one_reports_errors_instead_of_raising(meshes, tmp_path):
     assert not (tmp_path / "out.usda").exists()
     assert format_summary([]) == "batch: the manifest has no rows"
     assert np.isfinite(row.seconds)
+
+
+def test_max_voxels_reaches_every_row_and_is_checked(meshes, tmp_path):
+    """``max_voxels`` (``rigwarp batch --max-voxels``) applies to every row: a limit under the grid fails
+    the row with the grid check's message and writes nothing; a bad limit is refused up front."""
+    from rigwarp.cli import main
+
+    folder, limbs, _ = meshes
+    manifest = folder / "small.csv"
+    _write_csv(manifest, [f'anna.obj,{tmp_path / "anna.usda"},"{limbs}"'])
+    assert all(job.max_voxels == 512**3 for job in read_manifest(manifest, skeleton=DEMO_BVH_PATH))
+    rows = run_batch(manifest, skeleton=DEMO_BVH_PATH, device="cpu", max_voxels=50_000)
+    assert rows[0].status == "failed" and "max_voxels=50,000" in rows[0].message
+    assert not (tmp_path / "anna.usda").exists()
+    with pytest.raises(InputError, match="--max-voxels"):
+        read_manifest(manifest, skeleton=DEMO_BVH_PATH, max_voxels=0)
+    status = main(["-q", "batch", str(manifest), "--skeleton", str(DEMO_BVH_PATH), "--max-voxels", "3000000"])
+    assert status == 0 and (tmp_path / "anna.usda").is_file()
