@@ -50,9 +50,17 @@ def background_distance_at(occupancy: wp.array, voxels: np.ndarray) -> np.ndarra
         return out
     device = occupancy.device
     gap = wp.empty(tuple(int(n) for n in shape), dtype=wp.uint16, device=device)
-    wp.launch(_kernels.line_gap_kernel, dim=(int(shape[0]), int(shape[1])), inputs=[occupancy], outputs=[gap])
+    wp.launch(
+        _kernels.line_gap_kernel, dim=(int(shape[0]), int(shape[1])), inputs=[occupancy], outputs=[gap], device=device
+    )
     listed = wp.array(voxels[inside].astype(np.int32), dtype=wp.vec3i, device=device)
     squared = wp.empty(len(listed), dtype=wp.int64, device=device)
-    wp.launch(_kernels.background_distance_squared_kernel, dim=len(listed), inputs=[gap, listed], outputs=[squared])
+    wp.launch(
+        _kernels.background_distance_squared_kernel,
+        dim=len(listed),
+        inputs=[gap, listed],
+        outputs=[squared],
+        device=device,
+    )
     out[inside] = np.sqrt(squared.numpy().astype(np.float64))
     return out

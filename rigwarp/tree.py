@@ -1,9 +1,10 @@
 """Walk a thinned curve voxel grid into a rooted n-ary tree: :func:`build_skeleton_tree`.
 
 numpy/scipy: the curve has few voxels (typically 1e3 to 1e5) even when the grid is 512^3, so
-everything here works on voxel lists. The only dense work, listing the curve voxels and the two
-layers of the solid's surface (for thickness and for the end extension), is done once by
-:mod:`rigwarp.voxel_lists`, on the device where the grids live when they are given there.
+everything here works on voxel lists. The only dense work, listing the curve voxels and the layers
+of the solid's surface (for thickness and for the end extension), is done once by
+:mod:`rigwarp.voxel_lists`, on the device where the grids live when they are given there; a solid
+on CUDA also answers the thickness query there (:mod:`rigwarp.distance`).
 """
 
 from __future__ import annotations
@@ -133,9 +134,9 @@ def build_skeleton_tree(
             still on the device): the dense curve grid is then not swept again.
         solid_device: The solid still on a device (e.g. from
             :func:`rigwarp.voxelize.voxelize_mesh_device`), a (nx, ny, nz) uint8 Warp array. On a CUDA
-            device its surface layers are listed there and only the lists cross to the host (the dense
-            host grid is then read only at the few voxels the tree looks up). The tree is the same
-            either way.
+            device its inside surface layer is listed there and the thickness computed there, and only
+            the list and the curve voxels' distances cross to the host (the dense host grid is then read
+            only at the few voxels the tree looks up). The tree is the same either way.
 
     Returns:
         The tree. ``positions`` (N, 3) float64 mesh units; ``parents`` (N,) int64; ``kinds`` (N,) int8
@@ -778,6 +779,7 @@ def _extension_target(search: _EndSearch, positions, solid, surface, *, weights,
 
     def scored(linear):
         """Score and the filters' verdict of grid voxels ``linear`` (N,) (C-order indices)."""
+        # VoxelGrid.centers' expression per coordinate: no (N, 3) temporaries on these large lists.
         centers = [origin[a] + (index + 0.5) * size for a, index in enumerate(np.unravel_index(linear, tuple(shape)))]
         offsets = [centers[a] - point[a] for a in range(3)]
         distance = np.sqrt(offsets[0] * offsets[0] + offsets[1] * offsets[1] + offsets[2] * offsets[2])

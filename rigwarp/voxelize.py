@@ -288,6 +288,7 @@ def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, devi
         dim=faces.shape[0],
         inputs=[vertices, faces, wp.vec3d(*centre)],
         outputs=[volumes],
+        device=device,
     )
     return float(volumes.numpy().sum() / 6.0)
 
