@@ -44,20 +44,10 @@ def _best(work, repeat):
 
 
 def _meshes(data: Path):
-    from benchmarks.characters import load_cesiumman, load_makehuman, load_quaternius
-    from rigwarp.mesh_io import load_mesh
+    """(name, Mesh) of every shared mesh present, loaded as bench_pipeline's stage table loads them."""
+    from benchmarks.bench_pipeline import _loaders
 
-    out = []
-    for loader in (load_makehuman, load_quaternius, load_cesiumman):
-        try:
-            c = loader(data)
-            out.append((c.name, c.mesh))
-        except Exception as exc:  # a missing file must not stop the other measurements
-            print(f"skip {loader.__name__}: {exc}", flush=True)
-    for rel in ("meshes/DancingGirl_statue.ply", "meshes/armadillo_odedstein.obj", "characters/nonhuman/Fox.glb"):
-        if (data / rel).is_file():
-            out.append((Path(rel).stem, load_mesh(data / rel)))
-    return out
+    return [(name, load()) for name, load in _loaders(data)]
 
 
 GPU_MAX_VOXELS = 800**3
