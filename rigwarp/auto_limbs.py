@@ -60,7 +60,18 @@ from .limb_tags import LIMBS, find_limb_joints
 from .polyline import arc_lengths, at_arc_length
 from .types import GeometricSkeleton, LogicSkeleton
 
-__all__ = ["DEFAULT_THRESHOLD", "LimbLabelError", "LimbProposal", "auto_limbs", "format_limbs_line", "propose_limbs"]
+__all__ = [
+    "DEFAULT_THRESHOLD",
+    "NOT_HUMAN_ENERGY",
+    "LimbLabelError",
+    "LimbProposal",
+    "NotHumanError",
+    "auto_limbs",
+    "format_limbs_line",
+    "low_confidence_message",
+    "not_human_message",
+    "propose_limbs",
+]
 
 DEFAULT_THRESHOLD = 0.8
 """Below this confidence for any label, :func:`auto_limbs` stops and asks for ``--limbs``."""
@@ -81,6 +92,11 @@ _ARM_SYMMETRY_SIGMA = 0.2  # of the two arms: an arm on the body may be rerouted
 _LEG_ARM_THICKNESS = 1.1  # legs at least this much thicker than arms along the limb, else penalised
 _HEAD_TIP_THICKNESS = 1.4  # the head's tip region at least this much thicker than hands' and feet's
 _THICKNESS_SIGMA = 0.12
+# Share of a candidate's branch (end -> tree centre) over which its limb thickness is the median: a
+# span relative to the branch compares like with like (shin-thigh against forearm-upper arm) whatever
+# the limbs' lengths, where a fixed distance from the tip compared a T-posed mannequin's shin with
+# its upper arm.
+_LIMB_SPAN = (0.1 / 0.5, 0.3 / 0.5)
 _UNEXPLAINED_FREE = 0.12  # branches left out that are shorter than this share of the diameter cost nothing
 _UNEXPLAINED_SIGMA = 0.08
 # Spread [share of the diameter] of the two arms' join points on the spine that costs one unit.
@@ -99,6 +115,16 @@ _CONTACT_FACTOR = 0.7
 # Side confidence: 0.5 with no front cue, rising to 1 as the agreed cue strength grows past this.
 _SIDE_STRENGTH_SCALE = 0.08
 _CUE_WEIGHTS = {"feet": 1.0, "face": 0.8, "knees": 0.6}
+# The body-plan energy (the length, left-out-branch and head-thickness terms of the best assignment,
+# with human proportions whatever the skeleton) above which the ends do not form a human body. On the
+# benchmark's 250 posed cases of five human characters (seeds 1 and 2; rest, hard and mocap poses) its
+# least value over the voxel sizes :func:`rigwarp.pipeline.extract_labelled` tries stays at or below
+# 10.6 (99th percentile 9.7), the statue on its pedestal gives 12.9 and the armadillo 3.9, the Fox (a
+# quadruped with a tail) 16.1 at its best size and 21.8 at 0.65%. At one voxel size alone a human whose
+# arms merge with the body reaches 28, so the test is made over every size tried. The limit sits in
+# the gap; only one non-human mesh was measured, so it is a first guess to check on more of them.
+NOT_HUMAN_ENERGY = 14.0
+_BODY_PLAN_TERMS = ("length_", "unexplained", "head_thickness")
 
 
 @dataclass(frozen=True)
@@ -117,6 +143,12 @@ class LimbProposal:
         cue_strengths: Signed strength of every front cue along ``front`` (0 where absent).
         fit_energy: Energy of the chosen assignment (about 0-5 for a body; see the module docstring).
         end_nodes: Every end node of the skeleton, ascending (for messages).
+        body_energy: The chosen assignment's body-plan energy with human proportions (chain lengths,
+            long branches left out, a head thinner than the hands); above :data:`NOT_HUMAN_ENERGY`
+            the ends do not form a head, two arms and two legs.
+        energy_terms: The chosen assignment's energy terms (name -> value), for messages.
+        alternative: The likeliest other labelling (the least confident label's runner-up swapped
+            in), or ``None``.
     """
 
     labels: dict[str, int]
@@ -130,6 +162,9 @@ class LimbProposal:
     cue_strengths: dict[str, float] = field(default_factory=dict)
     fit_energy: float = 0.0
     end_nodes: tuple[int, ...] = ()
+    body_energy: float = 0.0
+    energy_terms: dict[str, float] = field(default_factory=dict)
+    alternative: dict[str, int] | None = None
 
     def confident(self, threshold: float = DEFAULT_THRESHOLD) -> bool:
         """Whether every label's confidence reaches ``threshold``."""
@@ -139,17 +174,27 @@ class LimbProposal:
         """The tag with the lowest confidence."""
         return min(LIMBS, key=lambda tag: self.confidence[tag])
 
+    @property
+    def looks_human(self) -> bool:
+        """Whether the ends form a human body plan (:attr:`body_energy` <= :data:`NOT_HUMAN_ENERGY`)."""
+        return self.body_energy <= NOT_HUMAN_ENERGY
+
 
 class LimbLabelError(SkeletonError):
     """The automatic limb labels are not sure enough to rig with; :attr:`proposal` holds them.
 
     The message lists the end nodes, the proposal with its confidences, and the ``--limbs`` line
-    to complete (filled with the proposal).
+    to complete (filled with the proposal); :attr:`geometric` is the skeleton it labels, where known.
     """
 
-    def __init__(self, message: str, proposal: LimbProposal):
+    def __init__(self, message: str, proposal: LimbProposal, geometric: GeometricSkeleton | None = None):
         super().__init__(message)
         self.proposal = proposal
+        self.geometric = geometric
+
+
+class NotHumanError(LimbLabelError):
+    """The ends do not form a human body plan (a quadruped, a prop); the message has no ``--limbs`` line."""
 
 
 def format_limbs_line(labels: Mapping[str, int]) -> str:
@@ -226,7 +271,9 @@ def auto_limbs(
         raise InputError(f"the limb confidence threshold must be in [0, 1], got {threshold}")
     proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints)
     if not proposal.confident(threshold):
-        raise LimbLabelError(_low_confidence_message(geometric, proposal, threshold), proposal)
+        if not proposal.looks_human:
+            raise NotHumanError(not_human_message(proposal), proposal, geometric)
+        raise LimbLabelError(low_confidence_message(geometric, proposal, threshold), proposal, geometric)
     return dict(proposal.labels)
 
 
@@ -344,7 +391,7 @@ def _candidates(tree: _Tree, clusters: list[_Cluster], fixed: dict[str, int]) ->
         s = tree.arc(nodes)
         thick = g.thickness[nodes]
         tip = thick[s <= 0.08 * tree.diameter]
-        along = thick[(s >= 0.1 * tree.diameter) & (s <= 0.3 * tree.diameter)]
+        along = thick[(s >= _LIMB_SPAN[0] * s[-1]) & (s <= _LIMB_SPAN[1] * s[-1])]
         out.append(
             _Candidate(
                 cluster=cluster,
@@ -589,6 +636,10 @@ class _Search:
             if tag not in self.fixed and tag != "head" and self._touches(labels, tag, hip, chest):
                 confidence[tag] *= _CONTACT_FACTOR
             confidence[tag] = float(np.clip(confidence[tag], 0.0, 1.0))
+        terms, _, _ = self.energy_terms(rows[best : best + 1])
+        human = _Search(tree, self.cands, _proportions(None), self.fixed) if self.proportions != _proportions(None) else self
+        human_terms, _, _ = human.energy_terms(rows[best : best + 1])
+        body_energy = sum(float(v[0]) for k, v in human_terms.items() if k.startswith(_BODY_PLAN_TERMS))
         return LimbProposal(
             labels=labels,
             confidence=confidence,
@@ -601,6 +652,9 @@ class _Search:
             cue_strengths=sides.strengths,
             fit_energy=float(energy[best]),
             end_nodes=tuple(int(e) for e in tree.ends),
+            body_energy=body_energy,
+            energy_terms={k: float(v[0]) for k, v in terms.items()},
+            alternative=_alternative(labels, confidence, runner_up, self.fixed),
         )
 
     def _head_group(self, h: int, others: tuple[int, ...], chest: int) -> list[int]:
@@ -816,7 +870,49 @@ def _flat(v: np.ndarray, up: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
-def _low_confidence_message(geometric: GeometricSkeleton, proposal: LimbProposal, threshold: float) -> str:
+def _alternative(
+    labels: Mapping[str, int], confidence: Mapping[str, float], runner_up: Mapping[str, int | None], fixed
+) -> dict[str, int] | None:
+    """The labelling with the least confident free label's runner-up swapped in (a swap, or another end)."""
+    free = [tag for tag in LIMBS if tag not in fixed and runner_up.get(tag) is not None]
+    if not free:
+        return None
+    tag = min(free, key=lambda t: confidence[t])
+    other = dict(labels)
+    holder = next((t for t in LIMBS if labels[t] == runner_up[tag]), None)
+    if holder is not None:
+        other[holder] = labels[tag]
+    other[tag] = int(runner_up[tag])
+    return other
+
+
+def _labelling(labels: Mapping[str, int]) -> str:
+    return " ".join(f"{tag}={labels[tag]}" for tag in LIMBS)
+
+
+def not_human_message(proposal: LimbProposal) -> str:
+    """Why the ends do not form a human body: the body-plan terms that weigh most, in words."""
+    words = {
+        "length_head": "the head chain's length",
+        "length_spine": "the spine's length",
+        "length_arm1": "an arm's length",
+        "length_arm2": "an arm's length",
+        "length_leg1": "a leg's length",
+        "length_leg2": "a leg's length",
+        "unexplained": "long branches that are no limb (a tail, a second body)",
+        "head_thickness": "a head thinner than the hands and feet",
+    }
+    terms = {k: v for k, v in proposal.energy_terms.items() if k in words and v >= 1.0}
+    found = ", ".join(dict.fromkeys(words[k] for k in sorted(terms, key=lambda k: -terms[k]))) or "its proportions"
+    return (
+        f"the mesh does not look like a human (biped): its {len(proposal.end_nodes)} end nodes form no head, "
+        f"two arms and two legs of human proportions (best guess {_labelling(proposal.labels)}, body-plan "
+        f"energy {proposal.body_energy:.1f} where human bodies stay below {NOT_HUMAN_ENERGY:g}; off: {found}). "
+        "rigwarp rigs human-like meshes; to rig this one anyway, give all five limbs with --limbs"
+    )
+
+
+def low_confidence_message(geometric: GeometricSkeleton, proposal: LimbProposal, threshold: float) -> str:
     shown = ", ".join(
         f"{tag}={proposal.labels[tag]} ({proposal.confidence[tag]:.2f}"
         + (f", else {proposal.runner_up[tag]}" if proposal.runner_up.get(tag) is not None else "")
@@ -824,9 +920,14 @@ def _low_confidence_message(geometric: GeometricSkeleton, proposal: LimbProposal
         for tag in LIMBS
     )
     unsure = [tag for tag in LIMBS if proposal.confidence[tag] < threshold]
+    close = (
+        f"; the two likeliest labellings are {_labelling(proposal.labels)} and {_labelling(proposal.alternative)}"
+        if proposal.alternative is not None
+        else ""
+    )
     return (
         f"automatic limb labels are not confident enough (below {threshold:.2f} for {', '.join(unsure)}; "
-        f"left/right cue: {proposal.front_cue}): proposed {shown}. End nodes: {end_listing(geometric, 30)}. "
+        f"left/right cue: {proposal.front_cue}): proposed {shown}{close}. End nodes: {end_listing(geometric, 30)}. "
         f"Check them with `rigwarp inspect MESH` and complete: {format_limbs_line(proposal.labels)} "
         "(fix only the wrong ones, e.g. --limbs head=ID, and the rest is inferred)"
     )

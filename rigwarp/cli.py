@@ -98,38 +98,35 @@ def _load_kernels(device, say: _Printer) -> None:
 
 
 def _cmd_inspect(args, say: _Printer) -> int:
+    from .auto_limbs import LimbLabelError, NotHumanError, format_limbs_line
+    from .errors import SkeletonError
     from .mesh_io import load_mesh
-    from .pipeline import extract_skeleton
+    from .pipeline import extract_labelled, extract_skeleton
+    from .skeleton_io import load_skeleton
     from .usdskel import write_inspect_stage
 
     mesh = load_mesh(args.mesh)
+    logic = load_skeleton(args.skeleton) if args.skeleton else None
     say(f"{args.mesh}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles, extent {mesh.extent:.4g}")
     _load_kernels(args.device, say)
-    skeleton = extract_skeleton(
-        mesh,
-        voxel_size=args.voxel_size,
-        voxel_length=args.voxel_length,
-        max_voxels=args.max_voxels,
-        device=args.device,
-        on_stage=say.stage,
-    )
+    grid = dict(voxel_size=args.voxel_size, voxel_length=args.voxel_length, max_voxels=args.max_voxels)
+    # The same extraction and labelling as `rig` (finer grids where the labels are unsure), so both
+    # propose the same limbs for the same mesh and skeleton.
+    problem = None
+    try:
+        labelled = extract_labelled(mesh, logic, device=args.device, on_stage=say.stage, **grid)
+        skeleton, proposal = labelled.geometric, labelled.proposal
+    except LimbLabelError as exc:
+        skeleton, proposal, problem = exc.geometric, exc.proposal, exc
+    except SkeletonError as exc:  # fewer than five ends at every size: show the skeleton asked for
+        skeleton, proposal, problem = extract_skeleton(mesh, device=args.device, **grid), None, exc
     say(
         f"voxel {skeleton.voxel_size:.4g}, grid {skeleton.solid.shape}, {skeleton.node_count} nodes, "
         f"{len(skeleton.end_nodes)} end nodes, {len(skeleton.connection_nodes)} connection nodes, root {skeleton.root}"
     )
-    if len(skeleton.end_nodes) < 5:
-        from .diagnose import diagnose_ends
-
-        say(diagnose_ends(mesh, skeleton, device=args.device).message)
-    labels = None
-    try:
-        from .auto_limbs import format_limbs_line, propose_limbs
-
-        proposal = propose_limbs(skeleton)
-        labels = proposal.labels
-    except RigwarpError as exc:
-        proposal = None
-        say(f"no automatic limb proposal: {exc}")
+    if logic is None:
+        say("no --skeleton given: the proposal uses human proportions (rig uses the skeleton's own)")
+    labels = proposal.labels if proposal is not None else None
     for row in _end_table(skeleton, labels):
         say(row)
     if proposal is not None:
@@ -137,7 +134,12 @@ def _cmd_inspect(args, say: _Printer) -> int:
         for tag, node in proposal.labels.items():
             runner = proposal.runner_up.get(tag)
             say(f"  {tag:<11} end {node:<6} confidence {proposal.confidence[tag]:.2f}   runner-up {runner}")
+    if problem is not None:
+        say(str(problem))
+    elif proposal is not None:
         say(f"to rig with these (edit any that are wrong): {format_limbs_line(proposal.labels)}")
+    if proposal is not None and problem is not None and not isinstance(problem, NotHumanError):
+        say(f"to rig, check and complete: {format_limbs_line(proposal.labels)}")
     if args.output:
         path = write_inspect_stage(args.output, mesh, skeleton, labels=labels)
         say(f"wrote {path} (open in usdview; each end node is a sphere prim end_<id>)")
@@ -309,6 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mesh")
     p.add_argument("-o", "--output", default=None, help="write an inspection stage (.usda) for usdview")
     p.add_argument("--preview", default=None, metavar="PNG", help="render the skeleton and proposed labels")
+    p.add_argument(
+        "--skeleton", default=None, help="BVH or USD file to be fitted: the proposal then matches `rig`'s exactly"
+    )
     _add_common(p)
 
     p = sub.add_parser("rig", help="rig a mesh with a skeleton file and write UsdSkel")

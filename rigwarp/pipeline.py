@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,7 +12,19 @@ from pathlib import Path
 import numpy as np
 
 from .device import resolve_device, to_host
+from .auto_limbs import (
+    DEFAULT_THRESHOLD,
+    LimbLabelError,
+    LimbProposal,
+    NotHumanError,
+    low_confidence_message,
+    not_human_message,
+    propose_limbs,
+)
 from .diagnose import check_pipeline_memory, check_usable_ends
+from .errors import InputError
+from .limb_picks import resolve_limb_nodes
+from .limb_tags import LIMBS
 from .fit import LimbPick, fit
 from .gltf import GLTF_SUFFIXES, write_gltf
 from .mesh_io import load_mesh
@@ -23,12 +36,21 @@ from .tree import build_skeleton_tree
 from .types import GeometricSkeleton, JointAnimation, LogicSkeleton, Mesh, Rig, VoxelGrid
 from .usdskel import USD_SUFFIXES, write_usd
 from .voxel_lists import grid_from_voxels, object_voxels
+from .voxelize import voxel_length as voxel_length_of
 from .voxelize import voxelize_mesh_device
 from .writing import check_output_path
 
-__all__ = ["RigResult", "extract_skeleton", "rig", "rig_to_usd"]
+__all__ = ["LabelledSkeleton", "RigResult", "extract_labelled", "extract_skeleton", "rig", "rig_to_usd"]
 
 StageCallback = Callable[[str, float], None]
+
+# Finer grids tried, as shares of the voxel size asked for, where the automatic limb labels are unsure
+# or a limb has no end of its own: a finer grid separates limbs that touch at the coarser one (a hand
+# on the hip, an arm against the body, clasped hands). At the default 0.65% these are 0.5% and 0.4% of
+# the model. On the benchmark's posed cases (seeds 1 and 2, own skeleton) trying them in turn and
+# taking the first confident labelling raised the share rigged with all five labels right from 80%
+# to 87% with no more confident wrong labels; 0.3% added nothing over 0.4% and costs twice its time.
+FINER_VOXEL_SHARES = (0.5 / 0.65, 0.4 / 0.65)
 
 
 def _as_mesh(mesh: Mesh | str | os.PathLike) -> Mesh:
@@ -124,6 +146,119 @@ def _extract(mesh, voxel_size, voxel_length, inside, max_voxels, device, on_stag
 
 
 @dataclass
+class LabelledSkeleton:
+    """A geometric skeleton with its limb labels, as :func:`extract_labelled` chose them.
+
+    Attributes:
+        geometric: The skeleton the labels are end nodes of (at the voxel size that labelled them).
+        limb_nodes: Limb -> end-node id for all five limbs; the user's picks resolved, the rest labelled.
+        proposal: The automatic proposal (``None`` where the user picked all five limbs).
+        occupancy: The solid's occupancy still on the device (for skinning), a Warp array.
+        tried: (voxel edge [mesh units], end-node count, lowest label confidence or ``None``) of every
+            extraction tried, in order.
+    """
+
+    geometric: GeometricSkeleton
+    limb_nodes: dict[str, int]
+    proposal: LimbProposal | None
+    occupancy: object
+    tried: list[tuple[float, int, float | None]] = field(default_factory=list)
+
+
+def extract_labelled(
+    mesh: Mesh,
+    logic: LogicSkeleton | None,
+    *,
+    limbs: Mapping[str, LimbPick] | str = "auto",
+    limb_joints: Mapping[str, str] | None = None,
+    threshold: float = DEFAULT_THRESHOLD,
+    voxel_size: float = 0.0065,
+    voxel_length: float | None = None,
+    inside: str = "auto",
+    max_voxels: int = 512**3,
+    device=None,
+    on_stage: StageCallback | None = None,
+) -> LabelledSkeleton:
+    """Extract the geometric skeleton and label its limbs, on finer grids where the labels are unsure.
+
+    ``rigwarp rig`` and ``rigwarp inspect`` both run this, so they propose the same labels. Where the
+    user picked all five limbs the skeleton is extracted once at the size asked for. Otherwise the
+    automatic labels (:func:`rigwarp.auto_limbs.propose_limbs`, the user's partial picks fixed) are
+    taken at the first voxel size of ``voxel_size`` then :data:`FINER_VOXEL_SHARES` of it at which
+    every label reaches ``threshold`` (a size whose skeleton has fewer than five ends is passed over;
+    one whose grid would not fit the memory or ``max_voxels`` ends the search).
+
+    Args:
+        mesh: The mesh.
+        logic: The logic skeleton to be fitted (its chain proportions steer the labels), or ``None``.
+        limbs, limb_joints: As for :func:`rigwarp.fit.fit`.
+        threshold: Smallest confidence (0..1) accepted for every automatic label.
+        voxel_size, voxel_length, inside, max_voxels, device, on_stage: As for :func:`extract_skeleton`.
+
+    Returns:
+        The skeleton, the five limb end nodes and the proposal.
+
+    Raises:
+        SkeletonError: If no size gives five ends (with :func:`rigwarp.diagnose.diagnose_ends`' advice).
+        LimbLabelError: If no size gives confident labels (the most confident proposal, its message
+            naming the sizes tried), or the ends do not look like a human body.
+        InputError: As for :func:`extract_skeleton` and :func:`rigwarp.limb_picks.resolve_limb_nodes`.
+    """
+    picked = not isinstance(limbs, str) and set(limbs) >= set(LIMBS)
+    if isinstance(limbs, str) and limbs != "auto":
+        raise InputError(f"limbs must be 'auto' or a mapping of limb picks, got {limbs!r}")
+    fixed = None if isinstance(limbs, str) else dict(limbs)
+    base = voxel_length_of(mesh, voxel_size=voxel_size, voxel_length=voxel_length)
+    lengths = [base] if picked else [base, *(share * base for share in FINER_VOXEL_SHARES)]
+    tried: list[tuple[float, int, float | None]] = []
+    first = best = None
+    proposals: list[LimbProposal] = []
+    for attempt, length in enumerate(lengths):
+        try:
+            geometric, occupancy = _extract(mesh, voxel_size, length, inside, max_voxels, device, on_stage)
+        except InputError:
+            if attempt == 0:
+                raise
+            break  # a finer grid than the memory or max_voxels allows: keep what the coarser ones gave
+        first = first or (geometric, occupancy)
+        if len(geometric.end_nodes) < len(LIMBS):
+            tried.append((length, len(geometric.end_nodes), None))
+            continue
+        if picked:
+            nodes = resolve_limb_nodes(geometric, limbs)
+            check = propose_limbs(geometric, logic=logic, fixed=nodes, limb_joints=limb_joints)
+            if not check.looks_human:  # the user's choice stands, but say what it rigs
+                warnings.warn(
+                    "the picked limbs do not form a human body: " + not_human_message(check).split(": ", 1)[1],
+                    stacklevel=2,
+                )
+            return LabelledSkeleton(geometric, nodes, None, occupancy, tried)
+        proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints)
+        low = min(proposal.confidence.values())
+        tried.append((length, len(geometric.end_nodes), low))
+        proposals.append(proposal)
+        if proposal.confident(threshold):
+            return LabelledSkeleton(geometric, dict(proposal.labels), proposal, occupancy, tried)
+        if best is None or low > min(best[2].confidence.values()):
+            best = (geometric, occupancy, proposal)
+    if best is None:
+        check_usable_ends(mesh, first[0], device=device)  # raises with the ends diagnosis
+    geometric, _, proposal = best
+    if all(not p.looks_human for p in proposals):  # no size shows a human body plan
+        error = NotHumanError(not_human_message(min(proposals, key=lambda p: p.body_energy)), proposal)
+    else:
+        sizes = ", ".join(
+            f"{length:.4g} ({ends} ends" + (f", lowest {low:.2f})" if low is not None else ")")
+            for length, ends, low in tried
+        )
+        error = LimbLabelError(
+            low_confidence_message(geometric, proposal, threshold) + f"; voxel edges tried: {sizes}", proposal
+        )
+    error.geometric = geometric  # the skeleton the proposal labels, for `rigwarp inspect`
+    raise error
+
+
+@dataclass
 class RigResult:
     """Everything :func:`rig_to_usd` made: the rig, its weights and motion, and stage times [s]."""
 
@@ -159,12 +294,20 @@ def rig(
         joint_placement: ``"refined"`` (default) or ``"arclength"`` (the paper); see :func:`rigwarp.fit.fit`.
         voxel_size, voxel_length, max_voxels, device: As for :func:`extract_skeleton`.
     """
-    mesh = _as_mesh(mesh)
-    geometric = extract_skeleton(
-        mesh, voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device
+    mesh, logic = _as_mesh(mesh), _as_logic(skeleton)
+    labelled = extract_labelled(
+        mesh,
+        logic,
+        limbs=limbs,
+        limb_joints=limb_joints,
+        voxel_size=voxel_size,
+        voxel_length=voxel_length,
+        max_voxels=max_voxels,
+        device=device,
     )
-    check_usable_ends(mesh, geometric, device=device)
-    return fit(_as_logic(skeleton), geometric, limbs=limbs, limb_joints=limb_joints, joint_placement=joint_placement)
+    return fit(
+        logic, labelled.geometric, limbs=labelled.limb_nodes, limb_joints=limb_joints, joint_placement=joint_placement
+    )
 
 
 def rig_to_usd(
@@ -202,11 +345,24 @@ def rig_to_usd(
     stages = _Stages(on_stage)
     mesh = stages.run("load", _as_mesh, mesh)
     logic = stages.run("load skeleton", _as_logic, skeleton)
-    geometric, occupancy = _extract(mesh, voxel_size, voxel_length, "auto", max_voxels, device, on_stage)
-    check_usable_ends(mesh, geometric, device=device)
+    start = time.perf_counter()
+    labelled = extract_labelled(
+        mesh,
+        logic,
+        limbs=limbs,
+        limb_joints=limb_joints,
+        voxel_size=voxel_size,
+        voxel_length=voxel_length,
+        max_voxels=max_voxels,
+        device=device,
+        on_stage=on_stage,
+    )
+    geometric, occupancy = labelled.geometric, labelled.occupancy
     stages.timings.update({k: v for k, v in geometric.timings.items() if k in ("voxelize", "thin", "tree")})
+    # Extractions at finer sizes and the labelling, beyond the chosen extraction's own stages.
+    stages.timings["label"] = time.perf_counter() - start - sum(geometric.timings.values())
     fitted = stages.run(
-        "fit", fit, logic, geometric, limbs=limbs, limb_joints=limb_joints, joint_placement=joint_placement
+        "fit", fit, logic, geometric, limbs=labelled.limb_nodes, limb_joints=limb_joints, joint_placement=joint_placement
     )
     indices, weights = stages.run(
         "skin",

@@ -8,11 +8,21 @@ import warp as wp
 import warp.geometry
 from scipy.spatial.transform import Rotation
 
-from rigwarp.auto_limbs import DEFAULT_THRESHOLD, LimbLabelError, auto_limbs, format_limbs_line, propose_limbs
+from rigwarp.auto_limbs import (
+    DEFAULT_THRESHOLD,
+    NOT_HUMAN_ENERGY,
+    LimbLabelError,
+    NotHumanError,
+    auto_limbs,
+    format_limbs_line,
+    low_confidence_message,
+    propose_limbs,
+)
 from rigwarp.errors import InputError, SkeletonError
 from rigwarp.limb_tags import LIMBS
 from rigwarp.pipeline import extract_skeleton
 from rigwarp.types import Mesh
+from benchmarks.characters import default_data_dir
 from scenes.mannequin import build_mannequin, load_demo_limbs
 
 
@@ -144,19 +154,31 @@ def _star_mesh(arm_count: int = 5) -> Mesh:
     return Mesh(vertices, faces, name="star")
 
 
-def test_symmetric_star_stops_with_the_proposal():
-    """Raise LimbLabelError carrying the proposal and a --limbs line for a star of five equal capsules."""
+def test_symmetric_star_is_not_a_human():
+    """Raise NotHumanError with the proposal and no --limbs line for a star of five equal capsules."""
     geometric = extract_skeleton(_star_mesh(), device="cpu")
     assert len(geometric.end_nodes) == 5
-    with pytest.raises(LimbLabelError) as caught:
+    with pytest.raises(NotHumanError) as caught:
         auto_limbs(geometric)
     proposal = caught.value.proposal
     assert not proposal.confident(DEFAULT_THRESHOLD)
+    assert not proposal.looks_human and proposal.body_energy > NOT_HUMAN_ENERGY
     assert set(proposal.labels.values()) == set(geometric.end_nodes.tolist())
     message = str(caught.value)
-    assert format_limbs_line(proposal.labels) in message
-    assert all(f"{tag}=" in message for tag in LIMBS)
-    assert isinstance(caught.value, SkeletonError)
+    assert message.startswith("the mesh does not look like a human (biped)")
+    assert format_limbs_line(proposal.labels) not in message  # nothing to paste: the labels are no body
+    assert isinstance(caught.value, LimbLabelError) and isinstance(caught.value, SkeletonError)
+
+
+def test_unsure_labels_name_the_two_likeliest_labellings():
+    """Say which two labellings are close when a human body's labels are unsure."""
+    geometric = extract_skeleton(_star_mesh(), device="cpu")
+    proposal = propose_limbs(geometric)
+    assert proposal.alternative is not None and proposal.alternative != proposal.labels
+    assert sorted(proposal.alternative.values()) == sorted(proposal.labels.values())
+    message = low_confidence_message(geometric, proposal, DEFAULT_THRESHOLD)
+    assert "the two likeliest labellings are" in message
+    assert " ".join(f"{t}={proposal.alternative[t]}" for t in LIMBS) in message
 
 
 def test_too_few_ends_raise_skeleton_error():
@@ -260,3 +282,21 @@ def test_unnamed_logic_skeleton_falls_back_to_human_proportions(mannequin_skelet
     index = {n: f"j{logic.index(n)}" for n in names.values()}
     named = propose_limbs(mannequin_skeleton, logic=renamed, limb_joints={t: index[n] for t, n in names.items()})
     assert named.fit_energy == propose_limbs(mannequin_skeleton, logic=logic).fit_energy
+
+
+def test_fox_is_not_a_human_and_picked_limbs_still_rig_with_a_warning():
+    """Refuse the Fox as no biped in rig's automatic path; rig it with a warning when all five are picked."""
+    path = default_data_dir() / "characters" / "nonhuman" / "Fox.glb"
+    if not path.is_file():
+        pytest.skip("../shared/data is absent")
+    from rigwarp.mesh_io import load_mesh
+    from rigwarp.pipeline import rig
+    from scenes.mannequin import DEMO_BVH_PATH
+
+    mesh = load_mesh(path)
+    with pytest.raises(NotHumanError, match="does not look like a human"):
+        rig(mesh, DEMO_BVH_PATH)
+    proposal = propose_limbs(extract_skeleton(mesh, device="cpu"))
+    with pytest.warns(UserWarning, match="do not form a human body"):
+        fitted = rig(mesh, DEMO_BVH_PATH, limbs=proposal.labels)
+    assert fitted.limb_nodes == proposal.labels
