@@ -254,7 +254,7 @@ def test_wrong_limb_picks_get_specific_messages(reference):
         ({**good, "head": 10**6}, r"node 1000000 is not an end node"),
         ({**good, "head": flow}, rf"node {flow} is not an end node"),
         ({**good, "head": good["left_hand"]}, r"both got end node"),
-        ({**good, "head": (100.0, 100.0, 100.0)}, r"nearest end node .* away"),
+        ({**good, "head": (100.0, 100.0, 100.0)}, r"the point is .* away from the body"),
         ({k: v for k, v in good.items() if k != "head"}, r"missing for head"),
     ]
     for picks, pattern in cases:
