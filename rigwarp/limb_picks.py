@@ -226,12 +226,13 @@ class _BodyDistances:
         # straight line gives an upper bound on that length; a second box that large is exact.
         nearest = float(np.min(np.linalg.norm(self.entry_voxels - start, axis=1)))
         radius = int(np.ceil(1.25 * nearest)) + 2
-        for _ in range(8):
+        while True:
             reach = self._reach_in_box(start, radius)
             best = float(np.min(reach)) / geometric.voxel_size
-            if best <= radius or not np.isfinite(best):
+            if best <= radius or radius >= max(self.occupancy.shape):
                 break
-            radius = int(np.ceil(best))
+            # No node within the box's reach (a point in a wide part): a larger box.
+            radius = int(np.ceil(best)) if np.isfinite(best) else 2 * radius
         if not np.isfinite(reach).any():
             # A loose part the tree does not reach (a prop, a detached piece): enter at the nearest node.
             node = self._nearest_node(point)

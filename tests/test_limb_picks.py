@@ -151,6 +151,17 @@ def test_a_point_off_the_body_is_refused_with_its_distance():
     assert resolve_limb_nodes(geometric, limbs)["head"] == tips["head"]
 
 
+def test_a_point_on_a_loose_part_enters_the_skeleton_at_the_nearest_node():
+    """A piece of the solid the tree does not reach (a prop beside the hand): the nearest node in a straight line."""
+    geometric, tips = stick_figure()
+    ijk = np.stack(np.meshgrid(*[np.arange(-3, 4)] * 3, indexing="ij"), -1).reshape(-1, 3) * 0.01
+    blob = np.array([0.86, 1.42, 0.0]) + ijk[np.linalg.norm(ijk, axis=1) <= 0.03]  # 3 voxels beyond the hand
+    geometric = _with_solid(geometric, [(blob, VOXEL)])
+    limbs = _limbs(tips)
+    limbs["left_hand"] = (0.9, 1.42, 0.0)
+    assert resolve_limb_nodes(geometric, limbs)["left_hand"] == tips["left_arm"]
+
+
 def test_resolve_limb_nodes_gives_touching_points_their_own_end_nodes():
     """Two points nearest the same end node (clasped hands, one blob in the solid) get distinct end nodes."""
     geometric, tips = stick_figure(clasped_hands=True)
