@@ -97,7 +97,7 @@ def _face_ended_head():
 
 
 def test_a_point_on_the_crown_picks_the_head_whose_curve_ends_at_the_face():
-    """The crown is 0.29 from the face end and 0.25 from a raised hand in a straight line: through the body, the head."""
+    """The crown is 0.29 from the face end, 0.25 from a raised hand in a straight line: through the body, the head."""
     geometric, tips, crown = _face_ended_head()
     face, hand = geometric.positions[tips["head"]], geometric.positions[tips["left_arm"]]
     assert np.linalg.norm(hand - crown) < np.linalg.norm(face - crown) - 0.03  # the hand is nearer in a line
