@@ -70,8 +70,8 @@ def _resident(mesh, size: float, device: str, loop: str):
 
 
 def _read_back(solid, curve):
-    """The grids on the host as the pipeline gets them (``rigwarp.pipeline.grids_to_host``) and the curve's voxels."""
-    from rigwarp.pipeline import grids_to_host
+    """The grids on the host as the pipeline gets them (``rigwarp.extract.grids_to_host``) and the curve's voxels."""
+    from rigwarp.extract import grids_to_host
 
     solid_grid, curve_grid, curve_voxels = grids_to_host(solid, curve, np.zeros(3), 1.0)
     return solid_grid.occupancy, curve_grid.occupancy, curve_voxels

@@ -18,8 +18,7 @@ if not _os.path.isdir(_os.path.join(__path__[0], "kernels")) and _os.path.isfile
 ):
     __path__.append(_checkout)
 
-__version__ = "0.1.0"
-
+from ._version import __version__ as __version__  # noqa: E402
 from .auto_limbs import LimbLabelError, LimbProposal, auto_limbs, propose_limbs  # noqa: E402
 from .errors import InputError, RigwarpError, SkeletonError  # noqa: E402
 from .fit import assign_root, fit  # noqa: E402

@@ -62,6 +62,7 @@ from pathlib import Path
 
 from .errors import InputError, RigwarpError
 from .gltf import GLTF_SUFFIXES
+from .limb_args import parse_limbs_cell
 from .usdskel import USD_SUFFIXES
 
 __all__ = [
@@ -130,39 +131,6 @@ class BatchRow:
 
 
 # ---------------------------------------------------------------------------------------------- manifest
-
-
-def _parse_limbs(value, where: str) -> dict[str, int | tuple[float, float, float]] | None:
-    """A manifest ``limbs`` cell: empty, a JSON object, or ``tag=value`` items separated by ``;``."""
-    if value is None or (isinstance(value, str) and not value.strip()):
-        return None
-    if isinstance(value, str) and value.strip().startswith("{"):
-        try:
-            value = json.loads(value)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{where}: limbs {value!r} is not a JSON object ({exc.msg})") from None
-    if isinstance(value, Mapping):
-        limbs: dict[str, int | tuple[float, float, float]] = {}
-        for tag, pick in value.items():
-            if isinstance(pick, bool) or not isinstance(pick, (int, float, list, tuple)):
-                raise InputError(f"{where}: limb {tag!r} must be an end-node id or [x, y, z], got {pick!r}")
-            if isinstance(pick, (list, tuple)):
-                if len(pick) != 3 or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in pick):
-                    raise InputError(f"{where}: limb {tag!r} must be an end-node id or [x, y, z], got {pick!r}")
-                limbs[str(tag)] = (float(pick[0]), float(pick[1]), float(pick[2]))
-            elif float(pick).is_integer():
-                limbs[str(tag)] = int(pick)
-            else:
-                raise InputError(f"{where}: limb {tag!r} must be an integer end-node id or [x, y, z], got {pick!r}")
-        return limbs
-    if not isinstance(value, str):
-        raise InputError(f"{where}: limbs must be text like 'head=12;left_hand=0.4,1.1,0' or an object, got {value!r}")
-    from .cli import parse_limbs
-
-    try:
-        return parse_limbs([item.strip() for item in value.split(";") if item.strip()])
-    except InputError as exc:
-        raise InputError(f"{where}: {exc} (separate the items with ';')") from None
 
 
 def _read_rows(path: Path) -> list[dict]:
@@ -269,7 +237,7 @@ def read_manifest(
                 mesh=mesh_path,
                 output=output_path,
                 skeleton=skeleton_path,
-                limbs=_parse_limbs(row.get("limbs"), where),
+                limbs=parse_limbs_cell(row.get("limbs"), where),
                 voxel_size=voxel_size,
                 device=device,
                 max_voxels=max_voxels,

@@ -9,31 +9,11 @@ import traceback
 import warnings
 
 from .errors import InputError, RigwarpError
+from .limb_args import parse_limbs
 
 __all__ = ["main"]
 
 LIMB_NAMES = ("head", "left_hand", "right_hand", "left_foot", "right_foot")
-
-
-def parse_limbs(items: list[str] | None) -> dict[str, int | tuple[float, float, float]]:
-    """Parse ``tag=ID`` or ``tag=X,Y,Z`` items of ``--limbs``."""
-    limbs: dict[str, int | tuple[float, float, float]] = {}
-    for item in items or []:
-        tag, sep, value = item.partition("=")
-        if not sep or not value:
-            raise InputError(f"--limbs {item!r}: write tag=ID or tag=X,Y,Z, e.g. head=12 left_hand=0.4,1.1,0")
-        tag = tag.strip()
-        try:
-            parts = [float(v) for v in value.split(",")]
-        except ValueError:
-            raise InputError(f"--limbs {item!r}: {value!r} is not an id or x,y,z numbers") from None
-        if len(parts) == 1 and parts[0].is_integer() and "." not in value:
-            limbs[tag] = int(parts[0])
-        elif len(parts) == 3:
-            limbs[tag] = (parts[0], parts[1], parts[2])
-        else:
-            raise InputError(f"--limbs {item!r}: give one end-node id or three coordinates x,y,z")
-    return limbs
 
 
 def parse_pairs(items: list[str] | None, flag: str) -> dict[str, str]:

@@ -1,4 +1,4 @@
-"""Diagnosis of the two ways a good mesh still fails: too few usable limb ends, and too little memory.
+"""Diagnosis of a good mesh that still fails for too few usable limb ends (glue above the stages).
 
 Too few ends: at a coarse voxel size, arms held close to the body fuse with it and thin limbs
 vanish, so the geometric skeleton has fewer than five end nodes (head, two hands, two feet).
@@ -7,48 +7,33 @@ five usable ends (ones the automatic limb labelling can assign), and :func:`diag
 that skeleton with the failing one to say which limbs seem missing. :func:`check_usable_ends` turns
 the diagnosis into a :class:`~rigwarp.errors.SkeletonError` whose message says all of it.
 
-Memory: :func:`estimate_pipeline_bytes` models the working set of every stage (voxelize, thin,
-tree, skin) from the grid shape alone, so that :func:`check_pipeline_memory` can refuse a grid
-with a specific message, and a voxel size that fits, before anything is allocated.
+The other way, too little memory, is planned before anything is allocated, in :mod:`rigwarp.memory`.
 """
 
 from __future__ import annotations
 
-import math
-import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
 
+from .auto_limbs import propose_limbs
 from .device import resolve_device
 from .errors import InputError, SkeletonError
+from .extract import extract_skeleton
 from .limb_tags import LIMBS
+from .memory import MEMORY_HEADROOM, available_memory_bytes, estimate_pipeline_bytes, plan_grid, resolve_voxel_length
 from .types import GeometricSkeleton, Mesh
 
 __all__ = [
-    "DEFAULT_BONE_COUNT",
-    "DEFAULT_SOLID_FRACTION",
     "EndsDiagnosis",
     "VoxelSuggestion",
     "VoxelTrial",
-    "available_memory_bytes",
-    "check_pipeline_memory",
     "check_usable_ends",
     "diagnose_ends",
-    "estimate_pipeline_bytes",
-    "estimate_stage_bytes",
-    "plan_grid",
     "suggest_voxel_size",
 ]
-
-DEFAULT_BONE_COUNT = 32
-"""Bones assumed by the skinning estimate when the logic skeleton is not known yet (CMU has ~30)."""
-
-DEFAULT_SOLID_FRACTION = 0.25
-"""Share of the grid's voxels assumed inside the mesh before it is voxelized (a body in its padded
-bounding box fills 5-20 %; a bigger share keeps the estimate on the safe side)."""
 
 # Voxel edges tried by suggest_voxel_size, as multiples of the failing one.
 _SUGGEST_FACTORS = (0.75, 0.56, 0.42, 0.32, 0.24, 0.18)
@@ -56,188 +41,6 @@ _SUGGEST_FACTORS = (0.75, 0.56, 0.42, 0.32, 0.24, 0.18)
 # end of the finer skeleton is that limb: coarse curves stop a voxel or two short of the tips.
 _SAME_END_SHARE = 0.08
 _SAME_END_VOXELS = 2.5
-# The share of the available memory a run may plan to use (the rest for Python, USD, the mesh...).
-_MEMORY_HEADROOM = 0.8
-
-
-# --------------------------------------------------------------------------------------------------
-# Memory
-# --------------------------------------------------------------------------------------------------
-
-
-def estimate_stage_bytes(
-    shape: tuple[int, int, int],
-    *,
-    solid_count: int | None = None,
-    bone_count: int = DEFAULT_BONE_COUNT,
-    inside: str = "crossings",
-) -> dict[str, tuple[int, int]]:
-    """Peak memory of every pipeline stage [bytes], split into host and device.
-
-    The model counts the arrays each stage allocates (see the stage modules): voxelize keeps an
-    int32 crossing count per voxel (and an int32 touch count for the winding test) plus the uint8
-    result; thin a padded uint8 copy and two int32 candidate lists of the solid voxels; tree four
-    boolean grids around the distance query on the host and, for a solid on CUDA, the uint16 line
-    gaps of the distance kernels (:mod:`rigwarp.distance`) beside the solid on the device; skin an
-    int32 voxel index grid, the solid voxels' coordinates and, per (solid voxel, bone) pair, int32
-    distances, stamps and two frontiers. The
-    solid grid (uint8) is held from voxelize to the end. Mesh, rig and USD buffers are not counted.
-
-    Args:
-        shape: Grid shape (nx, ny, nz) [voxels].
-        solid_count: Voxels inside the mesh; ``None`` assumes :data:`DEFAULT_SOLID_FRACTION` of the grid.
-        bone_count: Bones the skin weights are computed for.
-        inside: ``"crossings"``, ``"winding"`` or ``"auto"`` (counted as winding, the larger).
-
-    Returns:
-        Stage name (``voxelize``, ``thin``, ``tree``, ``skin``) -> ``(host_bytes, device_bytes)``.
-        On a CPU device both live in main memory and add up.
-
-    Raises:
-        InputError: If ``shape`` is not three non-negative integers or a count is negative.
-    """
-    dims = _check_shape(shape)
-    voxels = int(np.prod(dims, dtype=np.int64))
-    padded = int(np.prod([d + 2 for d in dims], dtype=np.int64)) if voxels else 0
-    solid = math.ceil(DEFAULT_SOLID_FRACTION * voxels) if solid_count is None else int(solid_count)
-    if solid < 0 or bone_count < 0:
-        raise InputError(f"solid_count and bone_count must be >= 0, got {solid_count} and {bone_count}")
-    per_voxel = 9 if str(inside) in ("winding", "auto") else 5
-    pairs = solid * int(bone_count)
-    held = voxels  # the solid grid, uint8, from voxelize on
-    return {
-        "voxelize": (voxels, per_voxel * voxels + voxels),
-        "thin": (held + padded + voxels, padded + 2 * 4 * solid),
-        "tree": (held + voxels + 4 * padded, held + 2 * voxels),
-        "skin": (held + 4 * voxels + 12 * solid + 8 * pairs, 4 * voxels + 12 * solid + 16 * pairs),
-    }
-
-
-def estimate_pipeline_bytes(
-    shape: tuple[int, int, int],
-    *,
-    solid_count: int | None = None,
-    bone_count: int = DEFAULT_BONE_COUNT,
-    inside: str = "crossings",
-    device: wp.DeviceLike = "cpu",
-) -> int:
-    """Peak working set [bytes] of a whole rigging run on a grid of ``shape``.
-
-    Args:
-        shape, solid_count, bone_count, inside: As for :func:`estimate_stage_bytes`.
-        device: Where the kernels run: on the CPU host and device bytes add up; on CUDA the
-            larger of the host and device peaks is returned (they are separate memories; see
-            :func:`estimate_stage_bytes` for both).
-
-    Returns:
-        The largest stage's bytes.
-    """
-    stages = estimate_stage_bytes(shape, solid_count=solid_count, bone_count=bone_count, inside=inside)
-    if _is_cpu(device):
-        return max(host + dev for host, dev in stages.values())
-    return max(max(host, dev) for host, dev in stages.values())
-
-
-def available_memory_bytes(device: wp.DeviceLike = "cpu") -> int | None:
-    """Memory free for a new run [bytes]: ``MemAvailable`` for the CPU, the device's free memory for CUDA.
-
-    Returns ``None`` where it cannot be told (then nothing is refused).
-    """
-    if not _is_cpu(device):
-        try:
-            return int(resolve_device(device).free_memory)
-        except Exception:  # an odd driver must not stop a run that may well fit
-            return None
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, OSError, ValueError):
-        return None
-
-
-def plan_grid(
-    mesh: Mesh, *, voxel_size: float = 0.0065, voxel_length: float | None = None, padding: int = 1
-) -> tuple[tuple[int, int, int], float]:
-    """The grid shape and voxel edge [mesh units] that :func:`~rigwarp.voxelize.voxelize_mesh` would use.
-
-    Raises:
-        InputError: As :func:`rigwarp.voxelize.voxel_length` does for a bad size.
-    """
-    from .voxelize import grid_shape
-    from .voxelize import voxel_length as resolve_length
-
-    length = resolve_length(mesh, voxel_size=voxel_size, voxel_length=voxel_length)
-    shape, _ = grid_shape(mesh.bounds, length, padding)
-    return shape, length
-
-
-def check_pipeline_memory(
-    mesh: Mesh,
-    *,
-    voxel_size: float = 0.0065,
-    voxel_length: float | None = None,
-    bone_count: int = DEFAULT_BONE_COUNT,
-    inside: str = "auto",
-    device: wp.DeviceLike = None,
-    available: int | None = None,
-) -> int:
-    """Refuse, before allocating anything, a run whose working set would not fit in memory.
-
-    Args:
-        mesh: The mesh to be rigged.
-        voxel_size, voxel_length: As for :func:`~rigwarp.voxelize.voxelize_mesh`.
-        bone_count, inside: As for :func:`estimate_stage_bytes`.
-        device: Warp device the run will use.
-        available [bytes]: Free memory; ``None`` asks :func:`available_memory_bytes`.
-
-    Returns:
-        The estimated peak [bytes].
-
-    Raises:
-        InputError: If the estimate exceeds :data:`_MEMORY_HEADROOM` of the free memory; the
-            message gives both sizes and a ``--voxel-size`` that fits.
-    """
-    device = resolve_device(device)
-    shape, length = plan_grid(mesh, voxel_size=voxel_size, voxel_length=voxel_length)
-    need = estimate_pipeline_bytes(shape, bone_count=bone_count, inside=inside, device=device)
-    free = available_memory_bytes(device) if available is None else int(available)
-    if free is None or need <= _MEMORY_HEADROOM * free:
-        return need
-    budget = _MEMORY_HEADROOM * free
-    fit = length * (need / budget) ** (1.0 / 3.0)
-    for _ in range(200):
-        fit_shape, _ = plan_grid(mesh, voxel_length=fit)
-        if estimate_pipeline_bytes(fit_shape, bone_count=bone_count, inside=inside, device=device) <= budget:
-            break
-        fit *= 1.02
-    extent = mesh.extent
-    raise InputError(
-        f"{mesh.name}: a voxel of {length:.4g} mesh units gives a {shape[0]}x{shape[1]}x{shape[2]} grid whose "
-        f"rigging needs about {need / 2**30:.2f} GiB, but only {free / 2**30:.2f} GiB is free on {device.alias}; "
-        f"use --voxel-size {math.ceil(fit / extent * 1e5) / 1e5:.5g} or larger (or free memory)"
-    )
-
-
-def _check_shape(shape) -> tuple[int, int, int]:
-    try:
-        dims = tuple(int(d) for d in shape)
-    except (TypeError, ValueError):
-        raise InputError(f"shape must be three non-negative integers (nx, ny, nz), got {shape!r}") from None
-    if len(dims) != 3 or min(dims) < 0:
-        raise InputError(f"shape must be three non-negative integers (nx, ny, nz), got {shape!r}")
-    return dims
-
-
-def _is_cpu(device: wp.DeviceLike) -> bool:
-    if isinstance(device, wp.Device):
-        return device.is_cpu
-    return (device is None and not wp.is_cuda_available()) or str(device).startswith("cpu")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -338,17 +141,13 @@ def suggest_voxel_size(
     Raises:
         InputError: If a factor is not in (0, 1) or the starting size is invalid.
     """
-    from .auto_limbs import propose_limbs
-    from .pipeline import extract_skeleton
-    from .voxelize import voxel_length as resolve_length
-
     if not factors or any(not (0.0 < float(f) < 1.0) for f in factors):
         raise InputError(f"factors must be numbers in (0, 1), got {factors!r}")
     device = resolve_device(device)
     start = (
         float(geometric.voxel_size)
         if geometric is not None
-        else resolve_length(mesh, voxel_size=voxel_size, voxel_length=voxel_length)
+        else resolve_voxel_length(mesh, voxel_size=voxel_size, voxel_length=voxel_length)
     )
     extent = mesh.extent
     free = available_memory_bytes(device)
@@ -363,7 +162,7 @@ def suggest_voxel_size(
         shape, _ = plan_grid(mesh, voxel_length=length)
         voxels = int(np.prod(shape, dtype=np.int64))
         need = estimate_pipeline_bytes(shape, device=device)
-        if voxels > max_voxels or (free is not None and need > _MEMORY_HEADROOM * free):
+        if voxels > max_voxels or (free is not None and need > MEMORY_HEADROOM * free):
             note = f"not tried: {shape[0]}x{shape[1]}x{shape[2]} grid too large"
             suggestion.trials.append(VoxelTrial(relative, length, -1, False, 0.0, note))
             continue

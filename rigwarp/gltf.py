@@ -42,6 +42,7 @@ import numpy as np
 import pygltflib
 from scipy.spatial.transform import Rotation
 
+from ._version import __version__
 from .errors import InputError
 from .types import JointAnimation, Mesh, Rig
 from .writing import check_asset, plain_metadata, replace_atomically
@@ -304,8 +305,6 @@ def write_gltf(
         mesh.up_axis if up_axis is None else up_axis,
         mesh.meters_per_unit if meters_per_unit is None else meters_per_unit,
     )
-
-    from . import __version__
 
     gltf = pygltflib.GLTF2(
         asset=pygltflib.Asset(version="2.0", generator=f"rigwarp {__version__}"),

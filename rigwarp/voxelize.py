@@ -8,13 +8,12 @@ The kernels live in :mod:`rigwarp.kernels.voxelize`.
 from __future__ import annotations
 
 import enum
-import math
 import warnings
 
 import numpy as np
 import warp as wp
 
-from . import diagnose as _diagnose
+from . import memory as _memory
 from .device import resolve_device
 from .errors import InputError
 from .kernels import voxelize as _kernels
@@ -29,9 +28,6 @@ __all__ = [
     "voxelize_mesh",
     "voxelize_mesh_device",
 ]
-
-# Device memory per voxel [bytes]: uint8 occupancy + int32 crossings (+ int32 touches for the winding test).
-_BYTES_PER_VOXEL = {"crossings": 5, "winding": 9}
 
 
 class InsideTest(str, enum.Enum):
@@ -49,63 +45,15 @@ class InsideTest(str, enum.Enum):
     WINDING = "winding"
 
 
-def voxel_length(mesh: Mesh, *, voxel_size: float = 0.0065, voxel_length: float | None = None) -> float:
-    """Absolute voxel edge length [mesh units].
-
-    Args:
-        mesh: The mesh whose :attr:`~rigwarp.types.Mesh.extent` relative sizes refer to.
-        voxel_size: Edge length as a fraction of the mesh's largest bounding-box edge (its "height");
-            the default 0.0065 is 0.65 %.
-        voxel_length [mesh units]: Absolute edge length; overrides ``voxel_size`` when given.
-
-    Raises:
-        InputError: If the size used is not a finite positive number, or the mesh has zero extent.
-    """
-    extent = mesh.extent if len(mesh.vertices) else 0.0
-    return _resolve_length(mesh.name, extent, voxel_size, voxel_length)
-
-
-def _resolve_length(name: str, extent: float, voxel_size: float, length: float | None) -> float:
-    if length is not None:
-        _check_positive("voxel_length", length)
-        return float(length)
-    _check_positive("voxel_size", voxel_size)
-    if voxel_size > 1.0:
-        raise InputError(
-            f"voxel_size is a fraction of the mesh's height and must be at most 1, got {voxel_size}; "
-            "pass voxel_length for an absolute size"
-        )
-    if not extent > 0:
-        raise InputError(f"{name}: the mesh has zero extent, so a relative voxel_size is undefined; pass voxel_length")
-    return float(voxel_size) * extent
-
-
-def grid_shape(bounds: np.ndarray, length: float, padding: int) -> tuple[tuple[int, int, int], np.ndarray]:
-    """Shape and origin of the padded grid around ``bounds``.
-
-    Args:
-        bounds [mesh units]: Shape (2, 3): minimum and maximum corner.
-        length [mesh units]: Voxel edge length.
-        padding [voxels]: Empty layers outside the box on every side.
-
-    Returns:
-        ``(nx, ny, nz)`` and the origin (corner of voxel 0) [mesh units], shape (3,), float64. The
-        box is centred in the grid; every voxel centre outside the box lies in the padding, so at
-        least ``padding`` layers on every side are empty.
-    """
-    lo, hi = np.asarray(bounds, dtype=np.float64)
-    span = hi - lo
-    inner = np.maximum(np.ceil(span / length).astype(np.int64), 1)
-    shape = inner + 2 * padding
-    origin = lo - (inner * length - span) / 2 - padding * length
-    return (int(shape[0]), int(shape[1]), int(shape[2])), origin
+# The grid planning lives in rigwarp.memory (below this stage, so the memory checks can use it);
+# these names stay here, where the voxelize API has always offered them.
+voxel_length = _memory.resolve_voxel_length
+grid_shape = _memory.grid_shape
 
 
 def estimate_voxelize_bytes(shape: tuple[int, int, int], inside: InsideTest | str = "crossings") -> int:
     """Peak device memory [bytes] that :func:`voxelize_mesh` needs for a grid of ``shape`` (mesh buffers excluded)."""
-    test = InsideTest(inside)
-    per_voxel = _BYTES_PER_VOXEL["winding" if test is InsideTest.WINDING else "crossings"]
-    return int(np.prod(shape, dtype=np.int64)) * per_voxel
+    return _memory.voxelize_device_bytes(shape, winding=InsideTest(inside) is InsideTest.WINDING)
 
 
 def voxelize_mesh(
@@ -189,15 +137,15 @@ def voxelize_mesh_device(
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0:
         if voxel_length is not None:
-            _check_positive("voxel_length", voxel_length)
-        _check_positive("voxel_size", voxel_size)
+            _memory.check_finite_positive("voxel_length", voxel_length)
+        _memory.check_finite_positive("voxel_size", voxel_size)
         return wp.zeros((0, 0, 0), dtype=wp.uint8, device=device), np.zeros(3), float(voxel_length or voxel_size)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     bounds = mesh.bounds
     extent = float(np.max(bounds[1] - bounds[0]))
-    length = _resolve_length(mesh.name, extent, voxel_size, voxel_length)
+    length = _memory.resolve_length(mesh.name, extent, voxel_size, voxel_length)
     padding = int(padding)
-    shape, origin = grid_shape(bounds, length, padding)
+    shape, origin = _memory.grid_shape(bounds, length, padding)
     # One weld and edge sort serves both the inside-test choice and the winding check; a closed,
     # consistently wound mesh (the usual case) needs neither the weld nor the re-winding walk.
     wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
@@ -212,8 +160,9 @@ def voxelize_mesh_device(
                 "by generalized winding number (slower); close the holes for exact signed crossings",
                 stacklevel=_warning_level,
             )
-    _check_grid_size(mesh.name, extent, shape, bounds, length, padding, int(max_voxels), test)
-    _check_memory(mesh.name, extent, shape, bounds, length, padding, test, device)
+    winding = test is InsideTest.WINDING
+    _memory.check_voxelize_grid(mesh.name, extent, shape, bounds, length, padding, int(max_voxels), winding=winding)
+    _memory.check_voxelize_memory(mesh.name, extent, shape, bounds, length, padding, device, winding=winding)
 
     faces, flipped = orient_faces(vertices, faces, topology=topology)
     if flipped:
@@ -267,15 +216,6 @@ def voxelize_mesh_device(
     return occupancy, origin, length
 
 
-def _check_positive(name: str, value: float) -> None:
-    try:
-        ok = math.isfinite(float(value)) and float(value) > 0
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise InputError(f"{name} must be a finite positive number, got {value!r}")
-
-
 def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, device) -> float:
     """Signed volume [mesh units^3] of the mesh on ``device``: positive for counter-clockwise-outside winding.
 
@@ -291,67 +231,3 @@ def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, devi
         device=device,
     )
     return float(volumes.numpy().sum() / 6.0)
-
-
-def _check_grid_size(
-    name: str,
-    extent: float,
-    shape: tuple[int, int, int],
-    bounds: np.ndarray,
-    length: float,
-    padding: int,
-    max_voxels: int,
-    test: InsideTest,
-) -> None:
-    count = int(np.prod(shape, dtype=np.int64))
-    if count <= max_voxels:
-        return
-    fit = length * (count / max_voxels) ** (1.0 / 3.0)
-    while int(np.prod(grid_shape(bounds, fit, padding)[0], dtype=np.int64)) > max_voxels:
-        fit *= 1.01
-    gib = estimate_voxelize_bytes(shape, test) / 2**30
-    raise InputError(
-        f"{name}: a voxel of {length:.6g} mesh units gives a {shape[0]}x{shape[1]}x{shape[2]} grid "
-        f"({count:,} voxels, about {gib:.1f} GiB of device memory), more than max_voxels={max_voxels:,}; "
-        f"use voxel_size >= {math.ceil(fit / extent * 1e6) / 1e6:.6g} (of the mesh's height {extent:.6g}) "
-        f"or voxel_length >= {_round_up(fit):.6g}, or raise max_voxels"
-    )
-
-
-def _check_memory(
-    name: str,
-    extent: float,
-    shape: tuple[int, int, int],
-    bounds: np.ndarray,
-    length: float,
-    padding: int,
-    test: InsideTest,
-    device: wp.Device,
-) -> None:
-    """Refuse a grid whose buffers (:func:`estimate_voxelize_bytes` + the host result) exceed the free memory."""
-    free = _diagnose.available_memory_bytes(device)
-    if free is None:
-        return
-
-    def need(grid: tuple[int, int, int]) -> int:
-        device_bytes = estimate_voxelize_bytes(grid, test)
-        host_bytes = int(np.prod(grid, dtype=np.int64))  # the uint8 occupancy read back
-        return device_bytes + host_bytes if device.is_cpu else device_bytes
-
-    budget = 0.8 * free  # the rest for the mesh buffers, Python and whatever else runs
-    if need(shape) <= budget:
-        return
-    fit = length * (need(shape) / budget) ** (1.0 / 3.0)
-    while need(grid_shape(bounds, fit, padding)[0]) > budget:
-        fit *= 1.01
-    raise InputError(
-        f"{name}: a voxel of {length:.6g} mesh units gives a {shape[0]}x{shape[1]}x{shape[2]} grid needing about "
-        f"{need(shape) / 2**30:.2f} GiB, but only {free / 2**30:.2f} GiB is free on {device.alias}; "
-        f"use voxel_size >= {math.ceil(fit / extent * 1e6) / 1e6:.6g} or voxel_length >= {_round_up(fit):.6g}"
-    )
-
-
-def _round_up(value: float, digits: int = 6) -> float:
-    """``value`` rounded up to ``digits`` significant digits, so a suggested size is never too small."""
-    scale = 10.0 ** (digits - 1 - math.floor(math.log10(value)))
-    return math.ceil(value * scale) / scale

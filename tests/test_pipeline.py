@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdSkel
 
-from rigwarp.cli import main, parse_limbs
+from rigwarp.cli import main
 from rigwarp.errors import InputError
+from rigwarp.limb_args import parse_limbs
 from rigwarp.pipeline import extract_skeleton, rig_to_usd
 from rigwarp.scenes.mannequin import DEMO_BVH_PATH, build_mannequin, load_demo_limbs
 from rigwarp.skeleton_io import load_skeleton

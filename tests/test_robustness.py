@@ -16,7 +16,7 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rigwarp import diagnose
+from rigwarp import diagnose, memory
 from rigwarp.auto_limbs import LimbLabelError, propose_limbs
 from rigwarp.cli import main
 from rigwarp.device import resolve_device
@@ -209,34 +209,34 @@ def test_fine_voxel_size_is_refused_before_allocating(mannequin):
     with pytest.raises(InputError, match=r"max_voxels.*use voxel_size >="):
         voxelize_mesh(mannequin, voxel_size=0.0005, device="cpu")
     free = 40_000_000
-    original = diagnose.available_memory_bytes
+    original = memory.available_memory_bytes
     try:
-        diagnose.available_memory_bytes = lambda device=None: free
+        memory.available_memory_bytes = lambda device=None: free
         with pytest.raises(InputError, match=r"GiB is free on cpu; use voxel_size >= ([0-9.]+)") as info:
             voxelize_mesh(mannequin, voxel_size=0.002, device="cpu")
         fit = float(info.value.args[0].split("use voxel_size >= ")[1].split()[0])
         assert fit > 0.002
         assert voxelize_mesh(mannequin, voxel_size=fit, device="cpu").voxel_count > 0
     finally:
-        diagnose.available_memory_bytes = original
+        memory.available_memory_bytes = original
 
 
 def test_pipeline_memory_estimate_and_refusal(mannequin):
     """The estimate grows with the grid; a run over the free memory is refused with a fitting size."""
-    small = diagnose.estimate_pipeline_bytes((100, 100, 100))
-    large = diagnose.estimate_pipeline_bytes((200, 200, 200))
+    small = memory.estimate_pipeline_bytes((100, 100, 100))
+    large = memory.estimate_pipeline_bytes((200, 200, 200))
     assert 7.5 * small < large < 8.5 * small
-    stages = diagnose.estimate_stage_bytes((64, 64, 64), solid_count=1000, bone_count=10)
+    stages = memory.estimate_stage_bytes((64, 64, 64), solid_count=1000, bone_count=10)
     assert set(stages) == {"voxelize", "thin", "tree", "skin"}
-    assert diagnose.estimate_stage_bytes((0, 0, 0))["skin"] == (0, 0)
+    assert memory.estimate_stage_bytes((0, 0, 0))["skin"] == (0, 0)
     with pytest.raises(InputError, match="shape"):
-        diagnose.estimate_pipeline_bytes((10, 10))
-    need = diagnose.check_pipeline_memory(mannequin, device="cpu", available=2**40)
+        memory.estimate_pipeline_bytes((10, 10))
+    need = memory.check_pipeline_memory(mannequin, device="cpu", available=2**40)
     with pytest.raises(InputError, match=r"needs about .* GiB.*--voxel-size ([0-9.]+) or larger") as info:
-        diagnose.check_pipeline_memory(mannequin, device="cpu", available=need // 4)
+        memory.check_pipeline_memory(mannequin, device="cpu", available=need // 4)
     fit = float(str(info.value).split("--voxel-size ")[1].split()[0])
-    assert diagnose.check_pipeline_memory(mannequin, voxel_size=fit, device="cpu", available=need // 4) > 0
-    assert diagnose.available_memory_bytes("cpu") is None or diagnose.available_memory_bytes("cpu") > 0
+    assert memory.check_pipeline_memory(mannequin, voxel_size=fit, device="cpu", available=need // 4) > 0
+    assert memory.available_memory_bytes("cpu") is None or memory.available_memory_bytes("cpu") > 0
 
 
 # ------------------------------------------------------------------------------------ wrong user input
