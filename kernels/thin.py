@@ -170,13 +170,6 @@ def is_simple(mask: wp.uint32) -> bool:
     return component == objects
 
 
-@wp.kernel
-def simple_test_kernel(masks: wp.array[wp.uint32], simple: wp.array[wp.uint8]):
-    """Evaluate :func:`is_simple` on given neighbourhood masks (for tests)."""
-    tid = wp.tid()
-    simple[tid] = wp.where(is_simple(masks[tid]), wp.uint8(1), wp.uint8(0))
-
-
 @wp.func
 def subfield_of(i: int, j: int, k: int) -> int:
     """Subfield 4 * (i & 1) + 2 * (j & 1) + (k & 1) of unpadded voxel (i, j, k)."""

@@ -217,17 +217,3 @@ def fill_winding_kernel(
                 inside = winding_inside(mesh, origin, voxel_size, max_dist, i, j, k)
                 occupancy[i, j, k] = wp.where(inside, wp.uint8(1), wp.uint8(0))
         start = stop
-
-
-@wp.kernel
-def winding_dense_kernel(
-    mesh: wp.uint64,
-    origin: wp.vec3d,
-    voxel_size: wp.float64,
-    max_dist: float,
-    occupancy: wp.array3d[wp.uint8],
-):
-    """Reference: mark every voxel whose centre has winding number > 0.5. Launch with ``dim=occupancy.shape``."""
-    i, j, k = wp.tid()
-    inside = winding_inside(mesh, origin, voxel_size, max_dist, i, j, k)
-    occupancy[i, j, k] = wp.where(inside, wp.uint8(1), wp.uint8(0))

@@ -60,7 +60,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from .errors import InputError, RigwarpError
+from .errors import InputError, RigwarpError, is_integer
 from .gltf import GLTF_SUFFIXES
 from .limb_args import parse_limbs_cell
 from .usdskel import USD_SUFFIXES
@@ -188,7 +188,7 @@ def read_manifest(
         InputError: If the manifest is missing or malformed, a row has an unknown column, no mesh,
             no skeleton (and no default), a bad ``limbs`` or ``voxel_size``, or two rows share an output.
     """
-    if isinstance(max_voxels, bool) or not isinstance(max_voxels, int) or max_voxels < 1:
+    if not is_integer(max_voxels) or max_voxels < 1:
         raise InputError(f"--max-voxels must be a whole number >= 1, got {max_voxels!r}")
     path = Path(manifest_path)
     if not path.is_file():
@@ -368,7 +368,7 @@ def run_batch(
         InputError: If ``jobs`` < 1 or the manifest is invalid (see :func:`read_manifest`). A row's
             own failure is reported in its :class:`BatchRow`, not raised.
     """
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+    if not is_integer(jobs) or jobs < 1:
         raise InputError(f"-j/--jobs must be a whole number >= 1, got {jobs!r}")
     batch = read_manifest(manifest_path, skeleton=skeleton, output_dir=output_dir, device=device, max_voxels=max_voxels)
     rows: dict[int, BatchRow] = {}

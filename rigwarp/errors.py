@@ -7,7 +7,9 @@ Anything else is a bug in rigwarp and keeps its traceback.
 
 from __future__ import annotations
 
-__all__ = ["InputError", "RigwarpError", "SkeletonError"]
+import numbers
+
+__all__ = ["InputError", "RigwarpError", "SkeletonError", "is_integer"]
 
 
 class RigwarpError(Exception):
@@ -20,3 +22,12 @@ class InputError(RigwarpError, ValueError):
 
 class SkeletonError(RigwarpError):
     """The mesh's geometric skeleton cannot be used as asked (too few ends, bad limb picks...)."""
+
+
+def is_integer(value: object) -> bool:
+    """Whether ``value`` is an integer count: a Python or numpy integer, but not a ``bool``.
+
+    The one form of the check every argument validation uses (``True`` is an ``int`` in Python, and
+    ``padding=True`` is a mistake, not 1).
+    """
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)

@@ -53,7 +53,7 @@ import numpy as np
 import warp as wp
 
 from .device import resolve_device
-from .errors import InputError
+from .errors import InputError, is_integer
 from .kernels import skin as _kernels
 from .types import Mesh, Rig, VoxelGrid
 
@@ -265,7 +265,7 @@ def inverse_distance_weights(
 
 
 def _check_influences(influences: int) -> None:
-    if isinstance(influences, bool) or not isinstance(influences, (int, np.integer)) or influences < 1:
+    if not is_integer(influences) or influences < 1:
         raise InputError(f"influences must be an integer >= 1, got {influences!r}")
 
 

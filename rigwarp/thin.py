@@ -43,7 +43,7 @@ import numpy as np
 import warp as wp
 
 from .device import resolve_device
-from .errors import InputError
+from .errors import InputError, is_integer
 from .kernels import thin as kernels
 from .types import VoxelGrid
 
@@ -176,11 +176,9 @@ def thin_device(
     if not isinstance(occupancy, wp.array) or occupancy.ndim != 3 or occupancy.dtype != wp.uint8:
         raise InputError(f"thin_device needs a 3-D uint8 Warp array, got {_describe(occupancy)}")
     limit = _validated_limit(max_iterations)
-    if isinstance(check_every, bool) or not isinstance(check_every, (int, np.integer)) or check_every < 1:
+    if not is_integer(check_every) or check_every < 1:
         raise InputError(f"check_every must be an integer >= 1 (iterations between status reads), got {check_every!r}")
-    if max_threads is not None and (
-        isinstance(max_threads, bool) or not isinstance(max_threads, (int, np.integer)) or max_threads < 1
-    ):
+    if max_threads is not None and (not is_integer(max_threads) or max_threads < 1):
         raise InputError(f"max_threads must be an integer >= 1 or None, got {max_threads!r}")
     device = resolve_device(device if device is not None else occupancy.device)
     mode = _loop_mode(loop, device)
@@ -430,9 +428,7 @@ def _graph_loop_supported(device: wp.Device) -> bool:
 
 
 def _validated_limit(max_iterations: int | None) -> int | None:
-    if max_iterations is not None and (
-        isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 0
-    ):
+    if max_iterations is not None and (not is_integer(max_iterations) or max_iterations < 0):
         raise InputError(f"max_iterations must be a non-negative integer or None, got {max_iterations!r}")
     return None if max_iterations is None else int(max_iterations)
 
@@ -454,22 +450,3 @@ def _validated_occupancy(grid: VoxelGrid) -> np.ndarray:
     if padded_size >= 2**31:
         raise InputError(f"grid {occupancy.shape} is too large for int32 voxel indices; use a larger voxel size")
     return np.ascontiguousarray(occupancy != 0, dtype=np.uint8)
-
-
-def _simple_mask(configs: np.ndarray, *, device: wp.DeviceLike = None) -> np.ndarray:
-    """Run the kernels' exact (26, 6)-simple-point test on neighbourhood masks (for tests).
-
-    Args:
-        configs: Neighbourhood masks, shape (N,), uint32; bit ``9 * (di + 1) + 3 * (dj + 1) + (dk + 1)``
-            set where neighbour (di, dj, dk) is object; bit 13 (the point itself) is ignored.
-        device: Warp device; None uses Warp's current default device.
-
-    Returns:
-        Whether the centre point is simple, shape (N,), bool.
-    """
-    device = resolve_device(device)
-    masks = wp.array(np.ascontiguousarray(configs, dtype=np.uint32), dtype=wp.uint32, device=device)
-    simple = wp.zeros(len(masks), dtype=wp.uint8, device=device)
-    if len(masks):
-        wp.launch(kernels.simple_test_kernel, dim=len(masks), inputs=[masks], outputs=[simple], device=device)
-    return simple.numpy().astype(bool)

@@ -15,7 +15,7 @@ import warp as wp
 
 from . import memory as _memory
 from .device import resolve_device
-from .errors import InputError
+from .errors import InputError, is_integer
 from .kernels import voxelize as _kernels
 from .mesh_io import mesh_topology, orient_faces
 from .types import Mesh, VoxelGrid
@@ -88,15 +88,8 @@ def voxelize_mesh(
             would exceed ``max_voxels`` or the device's free memory (checked before allocating;
             the message names a voxel size that fits).
     """
-    occupancy, origin, length = voxelize_mesh_device(
-        mesh,
-        voxel_size=voxel_size,
-        voxel_length=voxel_length,
-        inside=inside,
-        padding=padding,
-        max_voxels=max_voxels,
-        device=device,
-        _warning_level=3,
+    occupancy, origin, length = _voxelize_device(
+        mesh, voxel_size, voxel_length, inside, padding, max_voxels, device, stacklevel=3
     )
     return VoxelGrid(occupancy=occupancy.numpy(), origin=origin, voxel_size=length)
 
@@ -110,7 +103,6 @@ def voxelize_mesh_device(
     padding: int = 1,
     max_voxels: int = 512**3,
     device: wp.DeviceLike = None,
-    _warning_level: int = 2,
 ) -> tuple[wp.array, np.ndarray, float]:
     """Like :func:`voxelize_mesh`, leaving the occupancy on the device (for :func:`rigwarp.thin.thin_device`).
 
@@ -125,15 +117,27 @@ def voxelize_mesh_device(
     Raises:
         As for :func:`voxelize_mesh`.
     """
+    return _voxelize_device(mesh, voxel_size, voxel_length, inside, padding, max_voxels, device, stacklevel=3)
+
+
+def _voxelize_device(
+    mesh: Mesh,
+    voxel_size: float,
+    voxel_length: float | None,
+    inside: InsideTest | str,
+    padding: int,
+    max_voxels: int,
+    device: wp.DeviceLike,
+    *,
+    stacklevel: int,
+) -> tuple[wp.array, np.ndarray, float]:
+    """:func:`voxelize_mesh_device`, its warnings attributed ``stacklevel`` frames up (the public caller's caller).
+
+    The steps: check the options, plan the grid (:mod:`rigwarp.memory`), choose the inside test and
+    orient the faces (one weld serves both), refuse a grid too large, then launch the kernels.
+    """
     device = resolve_device(device)
-    try:
-        test = InsideTest(inside)
-    except ValueError:
-        raise InputError(f"inside must be one of {[t.value for t in InsideTest]}, got {inside!r}") from None
-    if isinstance(padding, bool) or not isinstance(padding, (int, np.integer)) or padding < 1:
-        raise InputError(f"padding must be an integer >= 1 (empty voxel layers), got {padding!r}")
-    if isinstance(max_voxels, bool) or not isinstance(max_voxels, (int, np.integer)) or max_voxels < 1:
-        raise InputError(f"max_voxels must be a positive integer, got {max_voxels!r}")
+    test = _check_options(inside, padding, max_voxels)
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0:
         if voxel_length is not None:
@@ -146,74 +150,111 @@ def voxelize_mesh_device(
     length = _memory.resolve_length(mesh.name, extent, voxel_size, voxel_length)
     padding = int(padding)
     shape, origin = _memory.grid_shape(bounds, length, padding)
-    # One weld and edge sort serves both the inside-test choice and the winding check; a closed,
-    # consistently wound mesh (the usual case) needs neither the weld nor the re-winding walk.
     wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
-    topology = None
-    if test is InsideTest.AUTO:
-        topology = mesh_topology(faces, vertices, device=device, device_faces=wp_faces)
-        open_edges = topology.boundary_edge_count
-        test = InsideTest.WINDING if open_edges else InsideTest.CROSSINGS
-        if open_edges:
-            warnings.warn(
-                f"{mesh.name}: the mesh has {open_edges} boundary edges (holes), so voxels are classified "
-                "by generalized winding number (slower); close the holes for exact signed crossings",
-                stacklevel=_warning_level,
-            )
+    test, topology = _choose_inside_test(mesh.name, test, vertices, faces, wp_faces, device, stacklevel + 1)
     winding = test is InsideTest.WINDING
     _memory.check_voxelize_grid(mesh.name, extent, shape, bounds, length, padding, int(max_voxels), winding=winding)
     _memory.check_voxelize_memory(mesh.name, extent, shape, bounds, length, padding, device, winding=winding)
+    wp_vertices = wp.array(vertices, dtype=wp.vec3d, device=device)
+    faces, wp_faces = _oriented_faces(
+        mesh.name, vertices, faces, wp_vertices, wp_faces, topology, device, stacklevel + 1
+    )
+    with wp.ScopedDevice(device):
+        occupancy = _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, device)
+    return occupancy, origin, length
 
+
+def _check_options(inside: InsideTest | str, padding: int, max_voxels: int) -> InsideTest:
+    """The inside test named by ``inside``, after checking it, ``padding`` and ``max_voxels``."""
+    try:
+        test = InsideTest(inside)
+    except ValueError:
+        raise InputError(f"inside must be one of {[t.value for t in InsideTest]}, got {inside!r}") from None
+    if not is_integer(padding) or padding < 1:
+        raise InputError(f"padding must be an integer >= 1 (empty voxel layers), got {padding!r}")
+    if not is_integer(max_voxels) or max_voxels < 1:
+        raise InputError(f"max_voxels must be a positive integer, got {max_voxels!r}")
+    return test
+
+
+def _choose_inside_test(name, test, vertices, faces, wp_faces, device, stacklevel):
+    """Resolve ``AUTO`` to crossings (closed mesh) or winding (holes, with a warning).
+
+    Returns:
+        The test and the mesh topology computed for it (``None`` where ``test`` was not ``AUTO``);
+        the topology also serves the winding check, so a closed, consistently wound mesh (the usual
+        case) needs neither a second weld nor the re-winding walk.
+    """
+    if test is not InsideTest.AUTO:
+        return test, None
+    topology = mesh_topology(faces, vertices, device=device, device_faces=wp_faces)
+    open_edges = topology.boundary_edge_count
+    if open_edges:
+        warnings.warn(
+            f"{name}: the mesh has {open_edges} boundary edges (holes), so voxels are classified "
+            "by generalized winding number (slower); close the holes for exact signed crossings",
+            stacklevel=stacklevel,
+        )
+    return (InsideTest.WINDING if open_edges else InsideTest.CROSSINGS), topology
+
+
+def _oriented_faces(name, vertices, faces, wp_vertices, wp_faces, topology, device, stacklevel):
+    """Faces re-wound consistently with their neighbours, then outward as a whole (each with a warning).
+
+    Returns:
+        ``faces`` (F, 3) int64 and the same as a Warp ``vec3i`` array on ``device``.
+    """
     faces, flipped = orient_faces(vertices, faces, topology=topology)
     if flipped:
         warnings.warn(
-            f"{mesh.name}: {flipped} of {len(faces)} triangles were wound against their neighbours; "
+            f"{name}: {flipped} of {len(faces)} triangles were wound against their neighbours; "
             "voxelizing with them re-wound consistently (outward)",
-            stacklevel=_warning_level,
+            stacklevel=stacklevel,
         )
         wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
-    nx, ny, nz = shape
-    with wp.ScopedDevice(device):
-        wp_vertices = wp.array(vertices, dtype=wp.vec3d, device=device)
-        if _signed_volume(wp_vertices, wp_faces, vertices.mean(axis=0), device) < 0:
-            warnings.warn(
-                f"{mesh.name}: the mesh's signed volume is negative (faces wound clockwise seen from outside); "
-                "voxelizing it with the winding flipped",
-                stacklevel=_warning_level,
-            )
-            faces = faces[:, [0, 2, 1]]
-            wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
-        crossings = wp.zeros(shape, dtype=wp.int32, device=device)
-        touches = wp.zeros(shape if test is InsideTest.WINDING else (1, 1, 1), dtype=wp.int32, device=device)
-        occupancy = wp.empty(shape, dtype=wp.uint8, device=device)
-        wp_origin = wp.vec3d(*origin)
-        wp.launch(
-            _kernels.scatter_crossings_kernel,
-            dim=len(faces),
-            inputs=[wp_vertices, wp_faces, wp_origin, wp.float64(length), nx, ny, nz, int(test is InsideTest.WINDING)],
-            outputs=[crossings, touches],
-            device=device,
+    if _signed_volume(wp_vertices, wp_faces, vertices.mean(axis=0), device) < 0:
+        warnings.warn(
+            f"{name}: the mesh's signed volume is negative (faces wound clockwise seen from outside); "
+            "voxelizing it with the winding flipped",
+            stacklevel=stacklevel,
         )
-        if test is InsideTest.CROSSINGS:
-            wp.launch(
-                _kernels.fill_crossings_kernel, dim=(nx, ny), inputs=[crossings], outputs=[occupancy], device=device
-            )
-        else:
-            del crossings
-            mesh_wp = wp.Mesh(
-                points=wp.array(vertices.astype(np.float32), dtype=wp.vec3, device=device),
-                indices=wp.array(faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=device),
-                support_winding_number=True,
-            )
-            max_dist = float(4.0 * np.linalg.norm(np.array(shape) * length) + 1.0)
-            wp.launch(
-                _kernels.fill_winding_kernel,
-                dim=(nx, ny),
-                inputs=[mesh_wp.id, touches, wp_origin, wp.float64(length), max_dist],
-                outputs=[occupancy],
-                device=device,
-            )
-    return occupancy, origin, length
+        faces = faces[:, [0, 2, 1]]
+        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
+    return faces, wp_faces
+
+
+def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, device) -> wp.array:
+    """Launch the crossing scatter, then the crossings or winding fill: the occupancy, (nx, ny, nz) uint8."""
+    nx, ny, nz = shape
+    crossings = wp.zeros(shape, dtype=wp.int32, device=device)
+    touches = wp.zeros(shape if test is InsideTest.WINDING else (1, 1, 1), dtype=wp.int32, device=device)
+    occupancy = wp.empty(shape, dtype=wp.uint8, device=device)
+    wp_origin = wp.vec3d(*origin)
+    wp.launch(
+        _kernels.scatter_crossings_kernel,
+        dim=len(faces),
+        inputs=[wp_vertices, wp_faces, wp_origin, wp.float64(length), nx, ny, nz, int(test is InsideTest.WINDING)],
+        outputs=[crossings, touches],
+        device=device,
+    )
+    if test is InsideTest.CROSSINGS:
+        wp.launch(_kernels.fill_crossings_kernel, dim=(nx, ny), inputs=[crossings], outputs=[occupancy], device=device)
+        return occupancy
+    del crossings
+    mesh_wp = wp.Mesh(
+        points=wp.array(vertices.astype(np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=device),
+        support_winding_number=True,
+    )
+    max_dist = float(4.0 * np.linalg.norm(np.array(shape) * length) + 1.0)
+    wp.launch(
+        _kernels.fill_winding_kernel,
+        dim=(nx, ny),
+        inputs=[mesh_wp.id, touches, wp_origin, wp.float64(length), max_dist],
+        outputs=[occupancy],
+        device=device,
+    )
+    return occupancy
 
 
 def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, device) -> float:

@@ -8,8 +8,10 @@ import warp as wp
 from scipy import ndimage
 
 from rigwarp.errors import InputError
-from rigwarp.thin import ThinStats, _simple_mask, thin_device, thin_voxels, thin_voxels_with_stats
+from rigwarp.thin import ThinStats, thin_device, thin_voxels, thin_voxels_with_stats
 from rigwarp.types import VoxelGrid
+
+from .kernels_for_tests import simple_mask
 
 STRUCTURE_26 = np.ones((3, 3, 3), dtype=bool)
 STRUCTURE_6 = ndimage.generate_binary_structure(3, 1)
@@ -150,7 +152,7 @@ def assert_thinned_invariants(solid: np.ndarray, curve: np.ndarray) -> None:
     assert euler_characteristic(curve) == euler_characteristic(solid)
     if curve.any():
         _, masks = neighbourhood_masks(curve)
-        deletable = _simple_mask(masks, device="cpu") & (neighbour_counts(curve) != 1)
+        deletable = simple_mask(masks, device="cpu") & (neighbour_counts(curve) != 1)
         assert not deletable.any(), f"{int(deletable.sum())} simple non-end voxels remain"
 
 
@@ -166,7 +168,7 @@ def test_simple_point_matches_scipy_reference_on_random_configurations():
     configs = (bits.astype(np.uint64) << np.arange(27, dtype=np.uint64)).sum(axis=1).astype(np.uint32)
     expected = reference_simple(configs)
     assert 0.2 < expected.mean() < 0.8  # both answers well represented
-    np.testing.assert_array_equal(_simple_mask(configs, device="cpu"), expected)
+    np.testing.assert_array_equal(simple_mask(configs, device="cpu"), expected)
 
 
 def test_simple_point_matches_scipy_reference_on_blob_neighbourhoods():
@@ -177,7 +179,7 @@ def test_simple_point_matches_scipy_reference_on_blob_neighbourhoods():
         + [neighbourhood_masks(random_noise(rng))[1] for _ in range(10)]
     )
     assert len(configs) > 5000
-    np.testing.assert_array_equal(_simple_mask(configs, device="cpu"), reference_simple(configs))
+    np.testing.assert_array_equal(simple_mask(configs, device="cpu"), reference_simple(configs))
 
 
 FACES = [(-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)]
@@ -213,7 +215,7 @@ def test_simple_point_hand_picked(name):
     """Check the simple test and the scipy reference on a named neighbourhood."""
     offsets, simple = HAND_PICKED[name]
     configs = np.array([mask_of(offsets), mask_of(offsets) | np.uint32(1 << CENTER)], dtype=np.uint32)
-    np.testing.assert_array_equal(_simple_mask(configs, device="cpu"), [simple, simple])
+    np.testing.assert_array_equal(simple_mask(configs, device="cpu"), [simple, simple])
     np.testing.assert_array_equal(reference_simple(configs), [simple, simple])
 
 
@@ -554,7 +556,7 @@ def test_cpu_and_cuda_agree_bit_for_bit():
         np.testing.assert_array_equal(cpu.occupancy, cuda.occupancy)
         assert (cpu_stats.iterations, cpu_stats.deleted_count) == (cuda_stats.iterations, cuda_stats.deleted_count)
     configs = np.random.default_rng(6).integers(0, 2**27, size=20_000, dtype=np.uint32)
-    np.testing.assert_array_equal(_simple_mask(configs, device="cpu"), _simple_mask(configs, device="cuda:0"))
+    np.testing.assert_array_equal(simple_mask(configs, device="cpu"), simple_mask(configs, device="cuda:0"))
 
 
 def test_device_fixture_runs(device):

@@ -11,10 +11,11 @@ import trimesh
 import warp as wp
 
 from rigwarp.errors import InputError
-from rigwarp.kernels import voxelize as voxelize_kernels
 from rigwarp.mesh_io import as_mesh, load_mesh
 from rigwarp.types import Mesh
 from rigwarp.voxelize import InsideTest, estimate_voxelize_bytes, voxel_length, voxelize_mesh, voxelize_mesh_device
+
+from .kernels_for_tests import winding_dense_kernel
 
 
 def _mesh(tm: trimesh.Trimesh, name: str = "test") -> Mesh:
@@ -193,7 +194,7 @@ def test_winding_runs_match_dense_winding(device):
     )
     dense = wp.zeros(grid.shape, dtype=wp.uint8, device=device)
     wp.launch(
-        voxelize_kernels.winding_dense_kernel,
+        winding_dense_kernel,
         dim=grid.shape,
         inputs=[wp_mesh.id, wp.vec3d(*grid.origin), wp.float64(grid.voxel_size), 1.0e6],
         outputs=[dense],
