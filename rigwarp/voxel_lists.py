@@ -3,7 +3,7 @@
 The skeleton tree works on lists of voxels, never on dense sweeps, but its inputs are dense grids
 (512^3 and more at fine voxel sizes). These two functions turn a grid into the lists the tree
 needs where the grid lives: a grid on a CUDA device is listed there by Warp kernels
-(``kernels/surface.py``) and only the lists cross to the host; a host grid is listed by numpy,
+(``kernels/voxel_lists.py``) and only the lists cross to the host; a host grid is listed by numpy,
 whose vectorised passes are several times faster than Warp's one CPU thread on this dense work.
 Both paths return the same voxels in the same (C) order.
 """
@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from .errors import InputError
-from .kernels import surface as kernels
+from .kernels import voxel_lists as kernels
 
 __all__ = ["grid_from_voxels", "object_voxels", "surface_layers"]
 

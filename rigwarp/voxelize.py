@@ -17,7 +17,7 @@ from . import memory as _memory
 from .device import resolve_device
 from .errors import InputError, is_integer
 from .kernels import voxelize as _kernels
-from .mesh_io import mesh_topology, orient_faces
+from .mesh_topology import mesh_topology, orient_faces
 from .types import Mesh, VoxelGrid
 
 __all__ = [

@@ -18,14 +18,14 @@ from .device import resolve_device
 __all__ = ["KERNEL_MODULES", "load_kernels"]
 
 KERNEL_MODULES = (
-    "rigwarp.kernels.topology",
+    "rigwarp.kernels.mesh_topology",
     "rigwarp.kernels.voxelize",
     "rigwarp.kernels.thin",
-    "rigwarp.kernels.surface",
+    "rigwarp.kernels.voxel_lists",
     "rigwarp.kernels.distance",
     "rigwarp.kernels.skin",
 )
-CUDA_ONLY_MODULES = ("rigwarp.kernels.topology", "rigwarp.kernels.surface", "rigwarp.kernels.distance")
+CUDA_ONLY_MODULES = ("rigwarp.kernels.mesh_topology", "rigwarp.kernels.voxel_lists", "rigwarp.kernels.distance")
 """Modules only CUDA runs use (on the CPU, numpy does their job faster than one Warp thread)."""
 
 

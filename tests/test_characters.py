@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from benchmarks import characters as ch
-from rigwarp.mesh_io import boundary_edge_count
+from rigwarp.mesh_topology import boundary_edge_count
 
 # Expected values from ../shared/data/MANIFEST.md: (loader, kwargs, joint count, height [mesh units] or None).
 CASES = {

@@ -22,7 +22,8 @@ from rigwarp.cli import main
 from rigwarp.device import resolve_device
 from rigwarp.errors import InputError, RigwarpError, SkeletonError
 from rigwarp.fit import resolve_limb_nodes
-from rigwarp.mesh_io import as_mesh, load_mesh, orient_faces
+from rigwarp.mesh_io import as_mesh, load_mesh
+from rigwarp.mesh_topology import orient_faces
 from rigwarp.pipeline import extract_skeleton
 from rigwarp.scenes.mannequin import DEMO_BVH_PATH, build_mannequin
 from rigwarp.thin import thin_voxels

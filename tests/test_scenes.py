@@ -9,7 +9,7 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from rigwarp.mesh_io import boundary_edge_count
+from rigwarp.mesh_topology import boundary_edge_count
 from rigwarp.scenes import mannequin as mq
 
 LIMB_TAGS = ("head", "left_hand", "right_hand", "left_foot", "right_foot")
