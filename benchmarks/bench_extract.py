@@ -101,7 +101,7 @@ def main() -> int:
                 import trimesh
 
                 tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-                t_tm, _ = best_time(lambda: tm.voxelized(solid.voxel_size).fill(), 1)
+                t_tm, _ = best_time(lambda: tm.voxelized(solid.voxel_length).fill(), 1)
             row = [
                 label,
                 len(mesh.faces),

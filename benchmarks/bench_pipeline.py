@@ -195,7 +195,7 @@ def peers(mesh, size: float, skip: set[str]) -> dict:
 
         tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
         t = time.perf_counter()
-        creation.voxelize(tm, pitch=solid.voxel_size).fill()
+        creation.voxelize(tm, pitch=solid.voxel_length).fill()
         out["trimesh_voxelize"] = time.perf_counter() - t
     return out
 

@@ -68,7 +68,7 @@ def scatter_crossings_kernel(
     vertices: wp.array[wp.vec3d],
     faces: wp.array[wp.vec3i],
     origin: wp.vec3d,
-    voxel_size: wp.float64,
+    voxel_length: wp.float64,
     nx: int,
     ny: int,
     nz: int,
@@ -97,7 +97,7 @@ def scatter_crossings_kernel(
         tmp = b
         b = c
         c = tmp
-    h = voxel_size
+    h = voxel_length
     half = wp.float64(0.5)
     lo_x = wp.min(wp.min(a[0], b[0]), c[0])
     hi_x = wp.max(wp.max(a[0], b[0]), c[0])
@@ -166,13 +166,15 @@ def fill_crossings_kernel(crossings: wp.array3d[wp.int32], occupancy: wp.array3d
 
 
 @wp.func
-def winding_inside(mesh: wp.uint64, origin: wp.vec3d, voxel_size: wp.float64, max_dist: float, i: int, j: int, k: int):
+def winding_inside(
+    mesh: wp.uint64, origin: wp.vec3d, voxel_length: wp.float64, max_dist: float, i: int, j: int, k: int
+):
     """Whether the centre of voxel (i, j, k) has generalized winding number > 0.5."""
     half = wp.float64(0.5)
     p = wp.vec3(
-        float(origin[0] + (wp.float64(i) + half) * voxel_size),
-        float(origin[1] + (wp.float64(j) + half) * voxel_size),
-        float(origin[2] + (wp.float64(k) + half) * voxel_size),
+        float(origin[0] + (wp.float64(i) + half) * voxel_length),
+        float(origin[1] + (wp.float64(j) + half) * voxel_length),
+        float(origin[2] + (wp.float64(k) + half) * voxel_length),
     )
     query = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist, 2.0, 0.5)
     return query.result and query.sign < 0.0
@@ -183,7 +185,7 @@ def fill_winding_kernel(
     mesh: wp.uint64,
     touches: wp.array3d[wp.int32],
     origin: wp.vec3d,
-    voxel_size: wp.float64,
+    voxel_length: wp.float64,
     max_dist: float,
     occupancy: wp.array3d[wp.uint8],
 ):
@@ -201,19 +203,19 @@ def fill_winding_kernel(
         stop = start + 1
         while stop < nz and touches[i, j, stop] == 0:
             stop += 1
-        first = winding_inside(mesh, origin, voxel_size, max_dist, i, j, start)
+        first = winding_inside(mesh, origin, voxel_length, max_dist, i, j, start)
         last = first
         middle = first
         if stop - start > 1:
-            last = winding_inside(mesh, origin, voxel_size, max_dist, i, j, stop - 1)
+            last = winding_inside(mesh, origin, voxel_length, max_dist, i, j, stop - 1)
         if stop - start > 2:
-            middle = winding_inside(mesh, origin, voxel_size, max_dist, i, j, (start + stop - 1) // 2)
+            middle = winding_inside(mesh, origin, voxel_length, max_dist, i, j, (start + stop - 1) // 2)
         if first == last and first == middle:
             value = wp.where(first, wp.uint8(1), wp.uint8(0))
             for k in range(start, stop):
                 occupancy[i, j, k] = value
         else:
             for k in range(start, stop):
-                inside = winding_inside(mesh, origin, voxel_size, max_dist, i, j, k)
+                inside = winding_inside(mesh, origin, voxel_length, max_dist, i, j, k)
                 occupancy[i, j, k] = wp.where(inside, wp.uint8(1), wp.uint8(0))
         start = stop

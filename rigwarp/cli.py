@@ -94,7 +94,7 @@ def _cmd_inspect(args, say: _Printer) -> int:
         on_stage=say.stage,
     )
     say(
-        f"voxel {skeleton.voxel_size:.4g}, grid {skeleton.solid.shape}, {skeleton.node_count} nodes, "
+        f"voxel {skeleton.voxel_length:.4g}, grid {skeleton.solid.shape}, {skeleton.node_count} nodes, "
         f"{len(skeleton.end_nodes)} end nodes, {len(skeleton.connection_nodes)} connection nodes, root {skeleton.root}"
     )
     if len(skeleton.end_nodes) < 5:

@@ -78,7 +78,7 @@ class VoxelSuggestion:
         voxel_length [mesh units]: The same, absolute, or ``None``.
         trials: Every size tried, in order (largest first).
         skeleton: The geometric skeleton at ``voxel_size`` (``None`` where none worked).
-        labels: Limb tag -> end node of ``skeleton``, from the automatic labelling.
+        labels: Limb -> end node of ``skeleton``, from the automatic labelling.
     """
 
     voxel_size: float | None
@@ -94,8 +94,8 @@ class EndsDiagnosis:
 
     Attributes:
         end_count: End nodes of the failing skeleton.
-        found: Limb tag -> end node of the failing skeleton that seems to be that limb.
-        missing: Limb tags with no end in the failing skeleton, in :data:`~rigwarp.limb_tags.LIMBS` order.
+        found: Limb -> end node of the failing skeleton that seems to be that limb.
+        missing: Limbs with no end node in the failing skeleton, in :data:`~rigwarp.limb_tags.LIMBS` order.
         suggestion: The smaller voxel sizes tried.
         message: One paragraph saying all of the above.
     """
@@ -145,7 +145,7 @@ def suggest_voxel_size(
         raise InputError(f"factors must be numbers in (0, 1), got {factors!r}")
     device = resolve_device(device)
     start = (
-        float(geometric.voxel_size)
+        float(geometric.voxel_length)
         if geometric is not None
         else resolve_voxel_length(mesh, voxel_size=voxel_size, voxel_length=voxel_length)
     )
@@ -229,7 +229,7 @@ def diagnose_ends(
             distance = np.linalg.norm(geometric.positions[ends] - target, axis=1)
             distance[[i for i, n in enumerate(ends) if int(n) in taken]] = np.inf
             best = int(np.argmin(distance))
-            if distance[best] <= max(_SAME_END_SHARE * size, _SAME_END_VOXELS * float(geometric.voxel_size)):
+            if distance[best] <= max(_SAME_END_SHARE * size, _SAME_END_VOXELS * float(geometric.voxel_length)):
                 found[tag] = int(ends[best])
                 taken.add(int(ends[best]))
         basis = f"compared with the skeleton at voxel size {suggestion.voxel_size:.4g}"
@@ -282,7 +282,7 @@ def _ends_message(
     basis: str,
 ) -> str:
     ends = geometric.end_nodes
-    voxel_edge = float(geometric.voxel_size)
+    voxel_edge = float(geometric.voxel_length)
     have = ", ".join(f"{tag}=end {node}" for tag, node in found.items()) or "none of the limbs"
     pairs = {"hands": ("left_hand", "right_hand"), "feet": ("left_foot", "right_foot")}
     lost = list(missing)

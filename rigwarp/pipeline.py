@@ -133,7 +133,7 @@ def rig_to_usd(
         metadata = {
             "rigwarp:version": __version__,
             "rigwarp:skinning": SKINNING_METHOD,
-            "rigwarp:voxelSize": float(geometric.voxel_size),
+            "rigwarp:voxelLength": float(geometric.voxel_length),
             "rigwarp:skeletonSource": str(logic.source),
             "rigwarp:limbNodes": {k: int(v) for k, v in fitted.limb_nodes.items()},
             "rigwarp:hipNode": int(fitted.hip_node),

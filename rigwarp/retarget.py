@@ -94,7 +94,7 @@ def retarget_motion(
         if solid is not None and solid.voxel_count:
             # The lowest solid layer along the up axis, without listing every voxel of a fine grid.
             layers = np.asarray(solid.occupancy).any(axis=tuple(a for a in range(3) if a != up))
-            ground = float(solid.origin[up]) + float(np.argmax(layers)) * solid.voxel_size
+            ground = float(solid.origin[up]) + float(np.argmax(layers)) * solid.voxel_length
         else:
             ground = float(rig.positions[:, up].min())
     for r in roots:

@@ -155,7 +155,7 @@ def skin_weights(
     if solid_count == 0:
         return nearest_bone_weights(rig, mesh, influences=influences)
 
-    voxel_size = float(grid.voxel_size)
+    voxel_length = float(grid.voxel_length)
     origin = np.asarray(grid.origin, dtype=np.float64)
     pair_count = solid_count * bone_count
     if pair_count >= 2**31 - 1:
@@ -165,8 +165,8 @@ def skin_weights(
     max_radius = max(shape)
 
     # Everything geometric below is in grid coordinates [voxel edges from the grid origin].
-    seg_starts = (starts - origin) / voxel_size
-    seg_ends = (ends - origin) / voxel_size
+    seg_starts = (starts - origin) / voxel_length
+    seg_ends = (ends - origin) / voxel_length
     bone_of_segment = np.searchsorted(bone_joint, segment_joint)
     seed_pairs, seed_values = _rasterize_bones(
         seg_starts, seg_ends, bone_of_segment, bone_count, shape, voxel_index_wp, solid_ijk_wp, max_radius, device
@@ -176,7 +176,7 @@ def skin_weights(
         seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, influences, device
     )
 
-    grid_vertices = wp.array((vertices - origin) / voxel_size, dtype=wp.vec3d, device=device)
+    grid_vertices = wp.array((vertices - origin) / voxel_length, dtype=wp.vec3d, device=device)
     vertex_voxel = _nearest_solid_voxels_wp(grid_vertices, voxel_index_wp, max_radius, device)
     bones = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
     bone_distance = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
@@ -189,7 +189,7 @@ def skin_weights(
     )
     indices_wp = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
     weights_wp = wp.empty((vertex_count, influences), dtype=wp.float32, device=device)
-    width = falloff * _extent(mesh, vertices) / voxel_size  # [voxels]
+    width = falloff * _extent(mesh, vertices) / voxel_length  # [voxels]
     wp.launch(
         _kernels.blend_weights_kernel,
         dim=vertex_count,
@@ -289,8 +289,8 @@ def _check_grid(grid: VoxelGrid, occupancy_device: wp.array | None) -> tuple[int
     shape = tuple(int(n) for n in np.shape(grid.occupancy))
     if len(shape) != 3:
         raise InputError(f"grid occupancy must be 3-D (nx, ny, nz), got shape {shape}")
-    if not (np.isfinite(grid.voxel_size) and grid.voxel_size > 0):
-        raise InputError(f"grid voxel_size must be positive, got {grid.voxel_size}")
+    if not (np.isfinite(grid.voxel_length) and grid.voxel_length > 0):
+        raise InputError(f"grid voxel_length must be positive, got {grid.voxel_length}")
     if occupancy_device is not None and (
         not isinstance(occupancy_device, wp.array)
         or occupancy_device.dtype != wp.uint8

@@ -112,10 +112,10 @@ def thin_voxels_with_stats(
     device = resolve_device(device)
     origin = np.array(grid.origin, dtype=np.float64, copy=True)
     if occupancy.size == 0 or limit == 0 or not occupancy.any():
-        return VoxelGrid(occupancy.copy(), origin, grid.voxel_size), ThinStats(0, 0, time.perf_counter() - start_time)
+        return VoxelGrid(occupancy.copy(), origin, grid.voxel_length), ThinStats(0, 0, time.perf_counter() - start_time)
     curve, stats = thin_device(wp.array(occupancy, dtype=wp.uint8, device=device), max_iterations=limit, device=device)
     curve_occupancy = curve.numpy()
-    return VoxelGrid(curve_occupancy, origin, grid.voxel_size), ThinStats(
+    return VoxelGrid(curve_occupancy, origin, grid.voxel_length), ThinStats(
         stats.iterations, stats.deleted_count, time.perf_counter() - start_time
     )
 

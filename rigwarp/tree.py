@@ -142,7 +142,7 @@ def build_skeleton_tree(
         The tree. ``positions`` (N, 3) float64 mesh units; ``parents`` (N,) int64; ``kinds`` (N,) int8
         from the tree degree (1 or 0: END, 2: FLOW, >= 3: CONNECTION); ``thickness`` (N,) float64 mesh
         units: the Euclidean distance from the node's voxel centre to the nearest background voxel
-        centre of ``solid`` (``scipy.ndimage.distance_transform_edt(solid.occupancy) * voxel_size``,
+        centre of ``solid`` (``scipy.ndimage.distance_transform_edt(solid.occupancy) * voxel_length``,
         except that voxels outside the grid count as background), the maximum over a merged node's
         voxels, 0 for a voxel outside the solid. ``timings`` [s]: ``"tree"`` the whole build, and of it
         ``"tree.surface"`` (listing the solid's surface layers), ``"tree.thickness"`` (the distance
@@ -181,7 +181,7 @@ def build_skeleton_tree(
     t_surface = time.perf_counter()
     surface = _SolidSurface(solid, solid_device)
     t_thickness = time.perf_counter()
-    voxel_thickness = _thickness_at(surface, ijk) * float(solid.voxel_size)
+    voxel_thickness = _thickness_at(surface, ijk) * float(solid.voxel_length)
     timings = {"tree.surface": t_thickness - t_surface, "tree.thickness": time.perf_counter() - t_thickness}
 
     # 2. merge junction clusters
@@ -267,13 +267,13 @@ def _check_inputs(curve, solid, spur_ratio, min_spur_length, smooth_window) -> N
             raise InputError(f"{name}.occupancy must be 3-D (nx, ny, nz), got shape {np.shape(grid.occupancy)}")
     if curve.shape != solid.shape:
         raise InputError(f"curve and solid grids differ in shape: {curve.shape} vs {solid.shape}")
-    if not np.allclose(curve.origin, solid.origin) or not np.isclose(curve.voxel_size, solid.voxel_size):
+    if not np.allclose(curve.origin, solid.origin) or not np.isclose(curve.voxel_length, solid.voxel_length):
         raise InputError(
             f"curve and solid grids are placed differently: origin {np.asarray(curve.origin).tolist()} vs "
-            f"{np.asarray(solid.origin).tolist()}, voxel_size {curve.voxel_size} vs {solid.voxel_size}"
+            f"{np.asarray(solid.origin).tolist()}, voxel_length {curve.voxel_length} vs {solid.voxel_length}"
         )
-    if not solid.voxel_size > 0:
-        raise InputError(f"voxel_size must be positive, got {solid.voxel_size}")
+    if not solid.voxel_length > 0:
+        raise InputError(f"voxel_length must be positive, got {solid.voxel_length}")
     if not spur_ratio >= 0:
         raise InputError(f"spur_ratio must be >= 0, got {spur_ratio}")
     if not min_spur_length >= 0:
@@ -766,7 +766,7 @@ def _extension_target(search: _EndSearch, positions, solid, surface, *, weights,
     until the next bound is below the 16th best score found. The candidates, their scores and their
     order (score, then C order) are those of the whole boundary.
     """
-    size = float(solid.voxel_size)
+    size = float(solid.voxel_length)
     occupancy, shape = surface.occupancy, surface.shape
     end, anchor, direction, reach = search.end, search.anchor, search.direction, search.reach
     lo = np.maximum(solid.indices((positions[end] - reach)[None])[0], 0)
@@ -863,7 +863,7 @@ def _extend_ends(
     and seen from it in a straight line through
     the solid.
     """
-    size = float(solid.voxel_size)
+    size = float(solid.voxel_length)
     parent_list = parents.tolist()
     is_connection = (kinds == NodeKind.CONNECTION).tolist()
     new_positions, new_parents, new_thickness = [], [], []

@@ -5,7 +5,18 @@ Conventions (stated once here, used everywhere):
 * Units: everything geometric is in the mesh's own units ("mesh units"); a logic skeleton keeps
   its file's units until it is fitted, after which the rig is in mesh units.
 * Voxel grids: axis order (i, j, k) = (x, y, z); voxel (i, j, k) is centred at
-  ``origin + (ijk + 0.5) * voxel_size``. Objects are 26-connected, the background 6-connected.
+  ``origin + (ijk + 0.5) * voxel_length``. Objects are 26-connected, the background 6-connected.
+* Voxel size and voxel length: ``voxel_size`` is always *relative*, the voxel edge as a fraction of
+  the mesh's extent (its largest bounding-box edge; the API's and CLI's ``--voxel-size``, 0.0065 =
+  0.65 %); ``voxel_length`` [mesh units] is always the *absolute* edge (:attr:`VoxelGrid.voxel_length`,
+  :attr:`GeometricSkeleton.voxel_length`, the kernels' parameters, the ``rigwarp:voxelLength``
+  metadata). :func:`rigwarp.memory.resolve_voxel_length` turns one into the other.
+* Limbs: a *limb* is one of the five names of :data:`rigwarp.limb_tags.LIMBS` (head, left_hand,
+  right_hand, left_foot, right_foot; loop variables and older text call the name a *tag*); an *end node* is a node of the geometric skeleton with one
+  neighbour (:attr:`NodeKind.END`), where a limb's tip lies; a *pick* is the user's choice of a limb's
+  end node (an id or a point, :mod:`rigwarp.limb_picks`); a *label* is the automatic choice
+  (:mod:`rigwarp.auto_limbs`); a *limb joint* is the logic skeleton's joint of a limb
+  (:mod:`rigwarp.limb_tags`). Picks and labels are both maps limb -> end node.
 * Transforms: numpy ``(4, 4)`` float64 matrices acting on column vectors (``p' = M @ p``); they are
   transposed to USD's row-vector ``Gf.Matrix4d`` only when written.
 * Quaternions: ``(x, y, z, w)``, as :class:`scipy.spatial.transform.Rotation` uses them.
@@ -88,12 +99,21 @@ class VoxelGrid:
     Attributes:
         occupancy: Shape (nx, ny, nz), uint8, 1 for object voxels.
         origin [mesh units]: Corner of voxel (0, 0, 0), shape (3,), float64.
-        voxel_size [mesh units]: Edge length of a cubic voxel.
+        voxel_length [mesh units]: Edge length of a cubic voxel (absolute; see "Voxel size and
+            voxel length" in this module's docstring).
     """
 
     occupancy: np.ndarray
     origin: np.ndarray
-    voxel_size: float
+    voxel_length: float
+
+    @property
+    def voxel_size(self) -> float:
+        """Deprecated name of :attr:`voxel_length` [mesh units], read-only; use ``voxel_length``.
+
+        (``voxel_size`` elsewhere in rigwarp is the relative size, a fraction of the mesh's extent.)
+        """
+        return self.voxel_length
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -106,11 +126,11 @@ class VoxelGrid:
 
     def centers(self, ijk: np.ndarray) -> np.ndarray:
         """Mesh-space centres [mesh units], shape (N, 3), of voxel indices ``ijk`` of shape (N, 3)."""
-        return self.origin + (np.asarray(ijk, dtype=np.float64) + 0.5) * self.voxel_size
+        return self.origin + (np.asarray(ijk, dtype=np.float64) + 0.5) * self.voxel_length
 
     def indices(self, points: np.ndarray) -> np.ndarray:
         """Voxel indices, shape (N, 3) int64, of the voxels containing ``points`` (N, 3); may lie outside the grid."""
-        return np.floor((np.asarray(points, dtype=np.float64) - self.origin) / self.voxel_size).astype(np.int64)
+        return np.floor((np.asarray(points, dtype=np.float64) - self.origin) / self.voxel_length).astype(np.int64)
 
 
 class NodeKind(enum.IntEnum):
@@ -170,8 +190,14 @@ class GeometricSkeleton:
         return len(self.positions)
 
     @property
+    def voxel_length(self) -> float:
+        """Voxel edge length [mesh units] of the grids the skeleton was extracted from."""
+        return self.solid.voxel_length
+
+    @property
     def voxel_size(self) -> float:
-        return self.solid.voxel_size
+        """Deprecated name of :attr:`voxel_length` [mesh units], read-only; use ``voxel_length``."""
+        return self.solid.voxel_length
 
     @property
     def end_nodes(self) -> np.ndarray:

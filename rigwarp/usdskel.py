@@ -402,7 +402,7 @@ def add_skeleton_debug_prims(
         raise InputError(f"parent_path must be an absolute prim path like '/Debug', got {parent_path!r}")
     by_node = _check_labels(skeleton, labels)
     UsdGeom.Xform.Define(stage, parent)
-    voxel = float(skeleton.voxel_size)
+    voxel = float(skeleton.voxel_length)
     positions = np.asarray(skeleton.positions, dtype=np.float64)
 
     ends = parent.AppendChild("Ends")

@@ -80,7 +80,7 @@ def voxelize_mesh(
 
     Returns:
         Grid with ``occupancy`` a host numpy array of shape (nx, ny, nz), uint8, 1 where the voxel
-        centre is inside; voxel (i, j, k) is centred at ``origin + (ijk + 0.5) * voxel_size``.
+        centre is inside; voxel (i, j, k) is centred at ``origin + (ijk + 0.5) * voxel_length``.
         A mesh without triangles gives an empty (0, 0, 0) grid.
 
     Raises:
@@ -91,7 +91,7 @@ def voxelize_mesh(
     occupancy, origin, length = _voxelize_device(
         mesh, voxel_size, voxel_length, inside, padding, max_voxels, device, stacklevel=3
     )
-    return VoxelGrid(occupancy=occupancy.numpy(), origin=origin, voxel_size=length)
+    return VoxelGrid(occupancy=occupancy.numpy(), origin=origin, voxel_length=length)
 
 
 def voxelize_mesh_device(
@@ -143,6 +143,7 @@ def _voxelize_device(
         if voxel_length is not None:
             _memory.check_finite_positive("voxel_length", voxel_length)
         _memory.check_finite_positive("voxel_size", voxel_size)
+        # No extent to take a fraction of: the empty grid keeps the number it was given.
         return wp.zeros((0, 0, 0), dtype=wp.uint8, device=device), np.zeros(3), float(voxel_length or voxel_size)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     bounds = mesh.bounds

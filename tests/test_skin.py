@@ -162,7 +162,7 @@ def test_vertex_off_any_bone_solid_falls_back_to_nearest_bone(chain_case):
     occupancy = grid.occupancy.copy()
     assert not occupancy[:2, :2, :2].any(), "the grid's corner lies away from the capsule"
     occupancy[0, 0, 0] = 1  # a lone solid voxel, no bone inside
-    cut = VoxelGrid(occupancy, grid.origin, grid.voxel_size)
+    cut = VoxelGrid(occupancy, grid.origin, grid.voxel_length)
     probe = Mesh(grid.centers(np.zeros((1, 3))), np.zeros((0, 3), np.int64))
     indices, weights = skin_weights(rig, probe, cut, device="cpu")
     expected = nearest_bone_weights(rig, probe)
@@ -232,7 +232,7 @@ def test_device_occupancy_gives_the_same_weights(u_case, device):
 
     rig, mesh, grid, _ = u_case
     occupancy = wp.array(grid.occupancy.astype(np.uint8), dtype=wp.uint8, device=device)
-    placeholder = VoxelGrid(np.zeros_like(grid.occupancy), grid.origin, grid.voxel_size)  # not read
+    placeholder = VoxelGrid(np.zeros_like(grid.occupancy), grid.origin, grid.voxel_length)  # not read
     from_device = skin_weights(rig, mesh, placeholder, occupancy_device=occupancy)
     from_host = skin_weights(rig, mesh, grid, device=device)
     np.testing.assert_array_equal(from_device[0], from_host[0])
@@ -252,7 +252,7 @@ def test_skin_weights_rejects_a_mismatched_device_occupancy(chain_case):
 def test_empty_grid_falls_back_to_nearest_bone(chain_case):
     """Bind every vertex rigidly to its nearest bone when the grid holds no solid voxel."""
     rig, mesh, grid = chain_case
-    empty = VoxelGrid(np.zeros_like(grid.occupancy), grid.origin, grid.voxel_size)
+    empty = VoxelGrid(np.zeros_like(grid.occupancy), grid.origin, grid.voxel_length)
     got = skin_weights(rig, mesh, empty, device="cpu")
     expected = nearest_bone_weights(rig, mesh)
     np.testing.assert_array_equal(got[0], expected[0])

@@ -114,7 +114,7 @@ def euler_characteristic(occupancy: np.ndarray) -> int:
 
 
 def grid_of(occupancy: np.ndarray) -> VoxelGrid:
-    return VoxelGrid(occupancy=occupancy.astype(np.uint8), origin=np.array([0.5, -1.0, 2.0]), voxel_size=0.25)
+    return VoxelGrid(occupancy=occupancy.astype(np.uint8), origin=np.array([0.5, -1.0, 2.0]), voxel_length=0.25)
 
 
 def random_blobs(rng: np.random.Generator) -> np.ndarray:
@@ -255,7 +255,7 @@ def test_thinning_keeps_grid_placement():
     assert curve.shape == grid.shape
     np.testing.assert_array_equal(curve.origin, grid.origin)
     assert curve.origin is not grid.origin
-    assert curve.voxel_size == grid.voxel_size
+    assert curve.voxel_length == grid.voxel_length
     np.testing.assert_array_equal(grid.occupancy, before)
 
 
@@ -396,9 +396,9 @@ def test_accepts_bool_and_strided_occupancy():
     """Treat any non-zero value as object, for bool, int and non-contiguous inputs alike."""
     solid = random_blobs(np.random.default_rng(11))
     expected = thin_voxels(grid_of(solid), device="cpu").occupancy
-    as_bool = VoxelGrid(occupancy=solid, origin=np.zeros(3), voxel_size=1.0)
-    as_int = VoxelGrid(occupancy=solid.astype(np.int64) * 7, origin=np.zeros(3), voxel_size=1.0)
-    fortran = VoxelGrid(occupancy=np.asfortranarray(solid), origin=np.zeros(3), voxel_size=1.0)
+    as_bool = VoxelGrid(occupancy=solid, origin=np.zeros(3), voxel_length=1.0)
+    as_int = VoxelGrid(occupancy=solid.astype(np.int64) * 7, origin=np.zeros(3), voxel_length=1.0)
+    fortran = VoxelGrid(occupancy=np.asfortranarray(solid), origin=np.zeros(3), voxel_length=1.0)
     for grid in (as_bool, as_int, fortran):
         np.testing.assert_array_equal(thin_voxels(grid, device="cpu").occupancy, expected)
 
@@ -440,7 +440,7 @@ def test_rejects_bad_max_iterations(bad):
 
 def test_rejects_non_3d_occupancy():
     """Reject an occupancy that is not 3-D, naming its shape."""
-    grid = VoxelGrid(occupancy=np.ones((4, 4), dtype=np.uint8), origin=np.zeros(3), voxel_size=1.0)
+    grid = VoxelGrid(occupancy=np.ones((4, 4), dtype=np.uint8), origin=np.zeros(3), voxel_length=1.0)
     with pytest.raises(InputError, match=r"3-D.*\(4, 4\)"):
         thin_voxels(grid, device="cpu")
 

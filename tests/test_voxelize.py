@@ -33,7 +33,7 @@ def _box(lo, hi, subdivisions: int = 0) -> trimesh.Trimesh:
 
 def _centres(grid) -> np.ndarray:
     """Centres of every voxel, shape (nx, ny, nz, 3)."""
-    axes = [grid.origin[a] + (np.arange(n) + 0.5) * grid.voxel_size for a, n in enumerate(grid.shape)]
+    axes = [grid.origin[a] + (np.arange(n) + 0.5) * grid.voxel_length for a, n in enumerate(grid.shape)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
 
 
@@ -124,7 +124,7 @@ def test_sphere_volume(device):
     """Match the volume of an icosphere within 1 %."""
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
     grid = voxelize_mesh(_mesh(sphere), voxel_length=0.04, device=device)
-    assert grid.voxel_count * grid.voxel_size**3 == pytest.approx(sphere.volume, rel=0.01)
+    assert grid.voxel_count * grid.voxel_length**3 == pytest.approx(sphere.volume, rel=0.01)
 
 
 def test_overlapping_spheres_fill_the_union(device):
@@ -196,7 +196,7 @@ def test_winding_runs_match_dense_winding(device):
     wp.launch(
         winding_dense_kernel,
         dim=grid.shape,
-        inputs=[wp_mesh.id, wp.vec3d(*grid.origin), wp.float64(grid.voxel_size), 1.0e6],
+        inputs=[wp_mesh.id, wp.vec3d(*grid.origin), wp.float64(grid.voxel_length), 1.0e6],
         outputs=[dense],
         device=device,
     )
@@ -270,7 +270,7 @@ def test_relative_and_absolute_voxel_size_agree(device):
     assert voxel_length(box, voxel_size=0.05, voxel_length=0.3) == 0.3
     relative = voxelize_mesh(box, voxel_size=0.05, device=device)
     absolute = voxelize_mesh(box, voxel_length=0.1, device=device)
-    assert relative.voxel_size == pytest.approx(absolute.voxel_size)
+    assert relative.voxel_length == pytest.approx(absolute.voxel_length)
     np.testing.assert_array_equal(relative.occupancy, absolute.occupancy)
     np.testing.assert_allclose(relative.origin, absolute.origin)
 
@@ -314,7 +314,7 @@ def test_device_voxelization_stays_on_the_device_and_matches(device, inside):
     assert isinstance(occupancy, wp.array) and occupancy.dtype == wp.uint8 and str(occupancy.device) == device
     np.testing.assert_array_equal(occupancy.numpy(), grid.occupancy)
     np.testing.assert_array_equal(origin, grid.origin)
-    assert length == grid.voxel_size and grid.voxel_count > 0
+    assert length == grid.voxel_length and grid.voxel_count > 0
 
 
 def test_voxelize_empty_mesh_returns_empty_grid():
@@ -338,7 +338,7 @@ def test_cesium_man_voxel_count_is_plausible(shared_data):
     mesh = load_mesh(path)
     grid = voxelize_mesh(mesh, voxel_size=0.01, device="cpu")
     reference = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-    surface = reference.voxelized(grid.voxel_size)
+    surface = reference.voxelized(grid.voxel_length)
     filled = surface.copy().fill()
     assert filled.filled_count - surface.filled_count <= grid.voxel_count <= filled.filled_count
-    assert grid.voxel_count * grid.voxel_size**3 == pytest.approx(reference.volume, rel=0.03)
+    assert grid.voxel_count * grid.voxel_length**3 == pytest.approx(reference.volume, rel=0.03)
