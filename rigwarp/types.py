@@ -12,11 +12,12 @@ Conventions (stated once here, used everywhere):
   :attr:`GeometricSkeleton.voxel_length`, the kernels' parameters, the ``rigwarp:voxelLength``
   metadata). :func:`rigwarp.memory.resolve_voxel_length` turns one into the other.
 * Limbs: a *limb* is one of the five names of :data:`rigwarp.limb_tags.LIMBS` (head, left_hand,
-  right_hand, left_foot, right_foot; loop variables and older text call the name a *tag*); an *end node* is a node of the geometric skeleton with one
-  neighbour (:attr:`NodeKind.END`), where a limb's tip lies; a *pick* is the user's choice of a limb's
-  end node (an id or a point, :mod:`rigwarp.limb_picks`); a *label* is the automatic choice
-  (:mod:`rigwarp.auto_limbs`); a *limb joint* is the logic skeleton's joint of a limb
-  (:mod:`rigwarp.limb_tags`). Picks and labels are both maps limb -> end node.
+  right_hand, left_foot, right_foot; loop variables and older text call the name a *tag*); an *end
+  node* is a node of the geometric skeleton with one neighbour (:attr:`NodeKind.END`), where a
+  limb's tip lies; a *pick* is the user's choice of a limb's end node (an id or a point,
+  :mod:`rigwarp.limb_picks`); a *label* is the automatic choice (:mod:`rigwarp.auto_limbs`); a *limb
+  joint* is the logic skeleton's joint of a limb (:mod:`rigwarp.limb_tags`). Picks and labels are
+  both maps limb -> end node.
 * Transforms: numpy ``(4, 4)`` float64 matrices acting on column vectors (``p' = M @ p``); they are
   transposed to USD's row-vector ``Gf.Matrix4d`` only when written.
 * Quaternions: ``(x, y, z, w)``, as :class:`scipy.spatial.transform.Rotation` uses them.
