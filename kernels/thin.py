@@ -127,6 +127,8 @@ def dilate26(s: wp.uint32) -> wp.uint32:
     return s
 
 
+# dilate6 mirrors dilate26's three shift lines on purpose, but each line shifts the *original* set
+# (the union of the six face shifts), where dilate26 shifts the set grown so far (their composition).
 @wp.func
 def dilate6(s: wp.uint32) -> wp.uint32:
     """6-dilation of a bit set inside the 3x3x3 cube."""

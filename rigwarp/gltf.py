@@ -44,6 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from ._version import __version__
 from .errors import InputError
+from .transforms import decompose, quaternions
 from .types import JointAnimation, Mesh, Rig
 from .writing import check_asset, plain_metadata, replace_atomically
 
@@ -104,17 +105,14 @@ def _decompose(transforms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     Raises:
         InputError: If a transform has a shear, a reflection or a zero scale (glTF TRS cannot hold it).
     """
-    linear = transforms[:, :3, :3]
-    scales = np.linalg.norm(linear, axis=1)  # column norms: M = R @ diag(s)
+    translations, rotations, scales = decompose(transforms)
     if np.any(scales < 1e-12):
         raise InputError("a joint transform has a zero scale; glTF joint nodes need invertible transforms")
-    rotations = linear / scales[:, None, :]
     if np.any(np.linalg.det(rotations) < 0):
         raise InputError("a joint transform is a reflection; glTF joint nodes cannot hold a negative determinant")
     if np.abs(np.einsum("jki,jkl->jil", rotations, rotations) - np.eye(3)).max() > 1e-4:
         raise InputError("a joint transform has a shear; glTF joint nodes take translation, rotation and scale only")
-    quats = Rotation.from_matrix(rotations).as_quat()
-    return transforms[:, :3, 3].copy(), quats, scales
+    return translations, quaternions(rotations), scales
 
 
 # ---------------------------------------------------------------------------------------------- buffer

@@ -330,6 +330,7 @@ def check_voxelize_grid(
     )
 
 
+# The same planned-grid arguments as check_voxelize_grid (a parameter list, not repeated maths).
 def check_voxelize_memory(
     name: str,
     extent: float,

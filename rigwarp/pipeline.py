@@ -72,6 +72,7 @@ def rig(
     return fit(_as_logic(skeleton), geometric, limbs=limbs, limb_joints=limb_joints, joint_placement=joint_placement)
 
 
+# rig's keywords again, on purpose: rig_to_usd is rig plus skinning, motion and writing.
 def rig_to_usd(
     mesh: Mesh | str | os.PathLike,
     skeleton: LogicSkeleton | str | os.PathLike,

@@ -1,7 +1,7 @@
 """Arc length along polylines: the measure by which fitting maps joints onto the geometric skeleton.
 
 Curve paths of the geometric skeleton, logic joint chains and torso lines are all polylines
-(n, 3) [mesh units]; these two functions are the one place their cumulative arc length is taken
+(n, 3) [mesh units]; these functions are the one place their (cumulative) arc length is taken
 and points are read off at a given length.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["arc_lengths", "at_arc_length"]
+__all__ = ["arc_lengths", "at_arc_length", "polyline_length"]
 
 
 def arc_lengths(points: np.ndarray) -> np.ndarray:
@@ -19,6 +19,16 @@ def arc_lengths(points: np.ndarray) -> np.ndarray:
     """
     points = np.asarray(points, dtype=np.float64)
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+
+
+def polyline_length(points: np.ndarray) -> float:
+    """Total arc length [mesh units] of a polyline (n, 3); 0 for one point or none.
+
+    Summed segment by segment (``sum`` of the lengths, not the last :func:`arc_lengths`, whose
+    running sum can differ in the last bit).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
 
 def at_arc_length(points: np.ndarray, along: np.ndarray, at) -> np.ndarray:

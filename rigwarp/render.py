@@ -22,7 +22,6 @@ Views for a Y-up mesh (Z-up: the same with Z as up and -Y as the front): ``front
 from __future__ import annotations
 
 import os
-import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +31,7 @@ import numpy as np
 from .errors import InputError
 from .mesh_io import open_usd_stage
 from .types import GeometricSkeleton, JointAnimation, Mesh, Rig
+from .writing import replace_atomically
 
 __all__ = ["VIEWS", "decimate_mesh", "render_preview", "render_usd"]
 
@@ -268,17 +268,15 @@ def _check_png_target(path: str | os.PathLike) -> Path:
 
 
 def _save_png(figure, path: Path) -> Path:
-    temporary = path.with_name(f".{path.stem}.tmp-{os.getpid()}-{secrets.token_hex(4)}.png")
-    try:
+    """Write ``figure`` to ``path`` as PNG through a temporary file (:func:`rigwarp.writing.replace_atomically`)."""
+
+    def write(temporary: Path) -> None:
         try:
             figure.savefig(temporary, dpi=_DPI, format="png", facecolor="white")
-            os.replace(temporary, path)
         except OSError as exc:
             raise InputError(f"{path}: could not write the image: {exc}") from exc
-    finally:
-        if temporary.exists():
-            temporary.unlink()
-    return path
+
+    return replace_atomically(path, write)
 
 
 # ---------------------------------------------------------------------------------------------- public

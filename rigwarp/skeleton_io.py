@@ -41,6 +41,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import InputError
+from .transforms import decompose, local_from_world, quaternions, world_from_local
 from .types import LogicSkeleton, Motion
 
 __all__ = [
@@ -598,10 +599,7 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
             raise InputError(
                 f"{where}: neither restTransforms nor bindTransforms has one matrix per joint ({joint_count})"
             )
-        world = _gf_to_column(bind_attr)
-        rest = world.copy()
-        has_parent = parents >= 0
-        rest[has_parent] = np.linalg.inv(world[parents[has_parent]]) @ world[has_parent]
+        rest = local_from_world(_gf_to_column(bind_attr), parents)
 
     motion = None
     skel_query = UsdSkel.Cache().GetSkelQuery(skel)
@@ -614,7 +612,8 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
             samples = list(anim_query.GetJointTransformTimeSamples())
             times = [Usd.TimeCode(float(t)) for t in samples] or [Usd.TimeCode.Default()]
         locals_ = np.stack([_gf_to_column(skel_query.ComputeJointLocalTransforms(t)) for t in times])
-        translations, rotations = _decompose(locals_)
+        translations, linear, _ = decompose(locals_)  # the scale is dropped
+        rotations = quaternions(linear)
         motion = Motion(
             frame_time=1.0 / float(stage.GetTimeCodesPerSecond()), translations=translations, rotations=rotations
         )
@@ -631,16 +630,6 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
 def _gf_to_column(matrices) -> np.ndarray:
     """Gf row-vector matrices (a VtMatrix4dArray) -> (J, 4, 4) float64 column-vector matrices."""
     return np.array(matrices, dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1).copy()
-
-
-def _decompose(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Column-vector (..., 4, 4) -> translations (..., 3) and rotation quaternions (..., 4); scale dropped."""
-    linear = matrices[..., :3, :3]
-    scale = np.linalg.norm(linear, axis=-2, keepdims=True)
-    linear = linear / np.where(scale > 0, scale, 1.0)
-    flat = linear.reshape(-1, 3, 3)
-    quats = Rotation.from_matrix(flat).as_quat().reshape(*matrices.shape[:-2], 4)
-    return matrices[..., :3, 3].copy(), quats
 
 
 # ------------------------------------------------------------------------------ forward kinematics
@@ -678,11 +667,7 @@ def world_transforms(logic: LogicSkeleton, frame: int | None = None) -> np.ndarr
         logic: The skeleton (parents before children).
         frame: A motion frame index, or ``None`` for the rest pose.
     """
-    local = local_transforms(logic, frame)
-    world = np.empty_like(local)
-    for j, p in enumerate(logic.parents):
-        world[j] = local[j] if p < 0 else world[p] @ local[j]
-    return world
+    return world_from_local(local_transforms(logic, frame), logic.parents)
 
 
 def world_positions(logic: LogicSkeleton, frame: int | None = None) -> np.ndarray:

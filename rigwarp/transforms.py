@@ -1,4 +1,8 @@
-"""Small rigid-transform helpers shared by fitting and retargeting (column-vector (4, 4) matrices)."""
+"""Transform maths, once: composing, inverting, forward kinematics and decomposition of column-vector (4, 4) matrices.
+
+The ground floor for every stage that moves joints (types, skeleton reading, fitting, retargeting,
+the glTF writer); the matrix convention is stated in :mod:`rigwarp.types`.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,15 @@ import warnings
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["align_directions", "compose", "invert", "local_from_world", "world_from_local"]
+__all__ = [
+    "align_directions",
+    "compose",
+    "decompose",
+    "invert",
+    "local_from_world",
+    "quaternions",
+    "world_from_local",
+]
 
 
 def compose(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
@@ -36,11 +48,38 @@ def local_from_world(world: np.ndarray, parents: np.ndarray) -> np.ndarray:
 
 
 def world_from_local(local: np.ndarray, parents: np.ndarray) -> np.ndarray:
-    """World transforms by composing local ones parents first, shape (..., J, 4, 4)."""
+    """Forward kinematics: world transforms by composing local ones parents first, shape (..., J, 4, 4).
+
+    ``world[j] = world[parents[j]] @ local[j]``, the root's (parent -1) world transform being its
+    local one; ``parents`` (J,) lists parents before children. The one implementation in rigwarp.
+    """
     world = np.empty_like(np.asarray(local, dtype=np.float64))
     for j, p in enumerate(parents):
         world[..., j, :, :] = local[..., j, :, :] if p < 0 else world[..., p, :, :] @ local[..., j, :, :]
     return world
+
+
+def decompose(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split (..., 4, 4) affine transforms ``M = T @ R @ diag(s)`` into their parts.
+
+    Returns:
+        Translations (..., 3); rotations (..., 3, 3), the linear part with each column divided by its
+        norm (a zero column is left as it is); scales (..., 3), the column norms. Shear and reflection
+        are not detected here: callers that cannot hold them check ``rotations`` (orthonormal,
+        determinant +1).
+    """
+    matrices = np.asarray(matrices, dtype=np.float64)
+    linear = matrices[..., :3, :3]
+    scales = np.linalg.norm(linear, axis=-2)  # column norms: M = R @ diag(s)
+    rotations = linear / np.where(scales > 0, scales, 1.0)[..., None, :]
+    return matrices[..., :3, 3].copy(), rotations, scales
+
+
+def quaternions(rotations: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4), ``(x, y, z, w)``, of rotation matrices (..., 3, 3)."""
+    rotations = np.asarray(rotations, dtype=np.float64)
+    flat = rotations.reshape(-1, 3, 3)
+    return Rotation.from_matrix(flat).as_quat().reshape(*rotations.shape[:-2], 4)
 
 
 def align_directions(targets: np.ndarray, sources: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:

@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from rigwarp.distance import GAP_LIMIT, background_distance_at
 from rigwarp.errors import InputError, SkeletonError
+from rigwarp.polyline import polyline_length
 from rigwarp.types import GeometricSkeleton, NodeKind, Segment, VoxelGrid
 from rigwarp.voxel_lists import object_voxels, surface_layers
 
@@ -928,6 +929,6 @@ def _segments(parents: np.ndarray, kinds: np.ndarray, positions: np.ndarray) -> 
         while not connection[path[-1]]:
             path.append(parent_list[path[-1]])
         nodes = np.array(path[::-1], dtype=np.int64)
-        length = float(np.linalg.norm(np.diff(positions[nodes], axis=0), axis=1).sum())
+        length = polyline_length(positions[nodes])
         segments.append(Segment(start=int(nodes[0]), end=int(end), nodes=nodes, length=length))
     return segments

@@ -33,6 +33,9 @@ from functools import cached_property
 
 import numpy as np
 
+from .polyline import polyline_length
+from .transforms import world_from_local
+
 __all__ = [
     "GeometricSkeleton",
     "JointAnimation",
@@ -230,8 +233,7 @@ class GeometricSkeleton:
 
     def path_length(self, nodes: np.ndarray) -> float:
         """Arc length [mesh units] of the polyline through ``nodes``."""
-        p = self.positions[np.asarray(nodes)]
-        return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+        return polyline_length(self.positions[np.asarray(nodes)])
 
 
 @dataclass
@@ -286,10 +288,7 @@ class LogicSkeleton:
 
     def world_rest_transforms(self) -> np.ndarray:
         """World rest transform of every joint, shape (J, 4, 4), by composing parents first."""
-        world = np.empty_like(self.rest_transforms)
-        for j, p in enumerate(self.parents):
-            world[j] = self.rest_transforms[j] if p < 0 else world[p] @ self.rest_transforms[j]
-        return world
+        return world_from_local(self.rest_transforms, self.parents)
 
     def children(self, joint: int) -> np.ndarray:
         return np.flatnonzero(self.parents == joint)

@@ -94,6 +94,7 @@ def voxelize_mesh(
     return VoxelGrid(occupancy=occupancy.numpy(), origin=origin, voxel_length=length)
 
 
+# The same keywords as voxelize_mesh, on purpose: the device form of one call.
 def voxelize_mesh_device(
     mesh: Mesh,
     *,

@@ -13,6 +13,7 @@ from .mannequin import (
     write_demo_files,
 )
 
+# The package face re-exports mannequin's names, so its list mirrors mannequin.__all__ on purpose.
 __all__ = [
     "DEMO_BVH_PATH",
     "DEMO_LIMBS_PATH",
