@@ -321,8 +321,20 @@ def write_gltf(
         gltf.asset.extras = plain_metadata(metadata)
     buffer = _BufferBuilder(gltf)
 
-    # Mesh attributes, in glTF's frame.
-    positions = scale * (vertices @ rotation.T)
+    positions = scale * (vertices @ rotation.T)  # glTF's frame
+    _add_skinned_mesh(gltf, buffer, mesh, positions, faces, joint_indices, joint_weights, joint_count)
+    joint_nodes = _add_skeleton(gltf, buffer, rig, parents, scale, rotation, mesh.name)
+
+    if animation is not None:
+        _add_animation(gltf, buffer, animation, scale, rotation, joint_nodes, animation_name)
+
+    blob = buffer.blob()
+    gltf.buffers.append(pygltflib.Buffer(byteLength=len(blob)))
+    return _save_atomically(gltf, blob, target)
+
+
+def _add_skinned_mesh(gltf, buffer, mesh: Mesh, positions, faces, joint_indices, joint_weights, joint_count) -> None:
+    """Mesh 0 with its material: positions (V, 3) [glTF units] and normals, JOINTS_k/WEIGHTS_k sets, indices."""
     attributes = pygltflib.Attributes(
         POSITION=buffer.add(
             positions,
@@ -386,12 +398,19 @@ def write_gltf(
         )
     )
 
-    # Joints: node 0 is the mesh, nodes 1..J the joints in rig order.
+
+def _add_skeleton(gltf, buffer, rig: Rig, parents, scale: float, rotation, name: str) -> list[int]:
+    """Node 0 (the mesh), nodes 1..J the joints in rig order with their rest TRS, the skin and the scene.
+
+    Returns:
+        The joints' node indices (1..J).
+    """
+    joint_count = rig.joint_count
     rest = _conjugate(rig.rest_transforms, scale, rotation)
     bind = _conjugate(rig.bind_transforms, scale, rotation)
     translations, quats, scales = _decompose(rest)
     joint_nodes = list(range(1, joint_count + 1))
-    gltf.nodes.append(pygltflib.Node(name=mesh.name or "mesh", mesh=0, skin=0))
+    gltf.nodes.append(pygltflib.Node(name=name or "mesh", mesh=0, skin=0))
     for j, name in enumerate(rig.joint_names):
         node = pygltflib.Node(name=str(name))
         _node_trs(node, translations[j], quats[j], scales[j])
@@ -416,14 +435,8 @@ def write_gltf(
             skeleton=roots[0] if len(roots) == 1 else None,
         )
     )
-    gltf.scenes.append(pygltflib.Scene(name=mesh.name or "scene", nodes=[0, *roots]))
-
-    if animation is not None:
-        _add_animation(gltf, buffer, animation, scale, rotation, joint_nodes, animation_name)
-
-    blob = buffer.blob()
-    gltf.buffers.append(pygltflib.Buffer(byteLength=len(blob)))
-    return _save_atomically(gltf, blob, target)
+    gltf.scenes.append(pygltflib.Scene(name=name or "scene", nodes=[0, *roots]))
+    return joint_nodes
 
 
 def _add_animation(

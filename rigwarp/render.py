@@ -402,14 +402,7 @@ def render_usd(
     for view in views:
         if view not in VIEWS:
             raise InputError(f"unknown view {view!r}; use one of {', '.join(VIEWS)}")
-    if frame is None:
-        time = Usd.TimeCode.Default()
-    else:
-        first, last = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-        if not stage.HasAuthoredTimeCodeRange() or not first <= frame <= last:
-            span = f"{first:g}..{last:g}" if stage.HasAuthoredTimeCodeRange() else "none (no animation)"
-            raise InputError(f"{source}: frame {frame} is outside the stage's time codes {span}")
-        time = Usd.TimeCode(float(frame))
+    time = _time_code(stage, source, frame)
     xform_cache = UsdGeom.XformCache(time)
     skel_cache = UsdSkel.Cache()
     for prim in stage.Traverse():
@@ -426,46 +419,21 @@ def render_usd(
         if any(str(p.name) == "Prototypes" for p in prim.GetPath().GetAncestorsRange()):
             continue
         if prim.IsA(UsdGeom.Mesh):
-            mesh = UsdGeom.Mesh(prim)
-            points = mesh.GetPointsAttr().Get(time)
-            counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(time) or [], dtype=np.int64)
-            indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(time) or [], dtype=np.int64)
-            if points is None or len(points) == 0:
+            posed = _posed_mesh(prim, stage, skel_cache, time, frame, to_world)
+            if posed is None:
                 continue
-            skinning = skel_cache.GetSkinningQuery(prim)
-            skel_prim = None
-            if skinning and skinning.HasJointInfluences() and frame is not None:
-                binding = UsdSkel.BindingAPI(prim)
-                targets = binding.GetSkeletonRel().GetTargets() if binding.GetSkeletonRel() else []
-                skel_prim = stage.GetPrimAtPath(targets[0]) if targets else None
-            if skel_prim is not None and skel_prim.IsValid():
-                query = skel_cache.GetSkelQuery(UsdSkel.Skeleton(skel_prim))
-                if skinning.ComputeSkinnedPoints(query.ComputeSkinningTransforms(time), points, time):
-                    world = to_world(skel_prim, np.asarray(points, dtype=np.float64))
-                else:
-                    world = to_world(prim, np.asarray(points, dtype=np.float64))
-            else:
-                world = to_world(prim, np.asarray(points, dtype=np.float64))
+            world, counts, indices = posed
             vertex_blocks.append(world)
             face_blocks.append(_triangulate(counts, indices) + offset)
             offset += len(world)
         elif prim.IsA(UsdSkel.Skeleton):
-            query = skel_cache.GetSkelQuery(UsdSkel.Skeleton(prim))
-            if not query:
+            drawn = _skeleton_at(prim, skel_cache, xform_cache, frame, to_world)
+            if drawn is None:
                 continue
-            at_rest = frame is None
-            world = np.array(query.ComputeJointWorldTransforms(xform_cache, at_rest)).transpose(0, 2, 1)
-            if at_rest:  # "rest" in a rigwarp stage is the bind pose; read bindTransforms to be exact
-                bind = UsdSkel.Skeleton(prim).GetBindTransformsAttr().Get()
-                if bind is not None and len(bind) == len(world):
-                    world = np.array(bind).transpose(0, 2, 1)
-            positions = to_world(prim, world[:, :3, 3])
-            parents = np.asarray(query.GetTopology().GetParentIndices(), dtype=np.int64)
-            bones.append(_bone_segments(positions, parents))
+            segments, positions, leaf_markers = drawn
+            bones.append(segments)
             joints.append(positions)
-            names = [str(t).rsplit("/", 1)[-1] for t in query.GetJointOrder()]
-            leaves = np.setdiff1d(np.arange(len(parents)), parents[parents >= 0])
-            markers += [_Marker(positions[j], names[j], _BONE_COLOR) for j in leaves.tolist()]
+            markers += leaf_markers
         elif prim.IsA(UsdGeom.Sphere) and prim.GetParent().GetName() == "Ends":
             node_attr = prim.GetAttribute("rigwarp:nodeId")
             label_attr = prim.GetAttribute("rigwarp:label")
@@ -497,6 +465,69 @@ def render_usd(
         markers=markers,
     )
     return _draw(drawing, target, views=views, size=size, max_triangles=max_triangles)
+
+
+def _time_code(stage, source: Path, frame: int | None):
+    """The time code of ``frame`` (the default time for ``None``), checked against the stage's range."""
+    from pxr import Usd
+
+    if frame is None:
+        return Usd.TimeCode.Default()
+    first, last = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    if not stage.HasAuthoredTimeCodeRange() or not first <= frame <= last:
+        span = f"{first:g}..{last:g}" if stage.HasAuthoredTimeCodeRange() else "none (no animation)"
+        raise InputError(f"{source}: frame {frame} is outside the stage's time codes {span}")
+    return Usd.TimeCode(float(frame))
+
+
+def _posed_mesh(prim, stage, skel_cache, time, frame, to_world):
+    """A mesh prim's world points [stage units] at ``time`` (skinned by UsdSkel where bound and ``frame`` is
+    given), with its face counts and indices; ``None`` for a mesh without points."""
+    from pxr import UsdGeom, UsdSkel
+
+    mesh = UsdGeom.Mesh(prim)
+    points = mesh.GetPointsAttr().Get(time)
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(time) or [], dtype=np.int64)
+    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(time) or [], dtype=np.int64)
+    if points is None or len(points) == 0:
+        return None
+    skinning = skel_cache.GetSkinningQuery(prim)
+    skel_prim = None
+    if skinning and skinning.HasJointInfluences() and frame is not None:
+        binding = UsdSkel.BindingAPI(prim)
+        targets = binding.GetSkeletonRel().GetTargets() if binding.GetSkeletonRel() else []
+        skel_prim = stage.GetPrimAtPath(targets[0]) if targets else None
+    if skel_prim is not None and skel_prim.IsValid():
+        query = skel_cache.GetSkelQuery(UsdSkel.Skeleton(skel_prim))
+        if skinning.ComputeSkinnedPoints(query.ComputeSkinningTransforms(time), points, time):
+            world = to_world(skel_prim, np.asarray(points, dtype=np.float64))
+        else:
+            world = to_world(prim, np.asarray(points, dtype=np.float64))
+    else:
+        world = to_world(prim, np.asarray(points, dtype=np.float64))
+    return world, counts, indices
+
+
+def _skeleton_at(prim, skel_cache, xform_cache, frame, to_world):
+    """A Skeleton prim's bone segments (B, 2, 3), joint positions (J, 3) [stage units] and leaf-joint markers
+    at the cache's time (the bind pose for ``frame`` None); ``None`` where UsdSkel has no query for it."""
+    from pxr import UsdSkel
+
+    query = skel_cache.GetSkelQuery(UsdSkel.Skeleton(prim))
+    if not query:
+        return None
+    at_rest = frame is None
+    world = np.array(query.ComputeJointWorldTransforms(xform_cache, at_rest)).transpose(0, 2, 1)
+    if at_rest:  # "rest" in a rigwarp stage is the bind pose; read bindTransforms to be exact
+        bind = UsdSkel.Skeleton(prim).GetBindTransformsAttr().Get()
+        if bind is not None and len(bind) == len(world):
+            world = np.array(bind).transpose(0, 2, 1)
+    positions = to_world(prim, world[:, :3, 3])
+    parents = np.asarray(query.GetTopology().GetParentIndices(), dtype=np.int64)
+    names = [str(t).rsplit("/", 1)[-1] for t in query.GetJointOrder()]
+    leaves = np.setdiff1d(np.arange(len(parents)), parents[parents >= 0])
+    markers = [_Marker(positions[j], names[j], _BONE_COLOR) for j in leaves.tolist()]
+    return _bone_segments(positions, parents), positions, markers
 
 
 def _triangulate(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:

@@ -44,7 +44,8 @@ def test_voxels_outside_the_grid_get_zero(device):
 def test_host_kd_tree_thickness_equals_the_device_kernels():
     """The tree's two thickness paths (a k-d tree of the outside layer on the host, the kernels for a
     CUDA solid) give equal values; here the kernels run on the CPU device."""
-    from rigwarp.tree import _SolidSurface, _thickness_at
+    from rigwarp.tree_thickness import SolidSurface as _SolidSurface
+    from rigwarp.tree_thickness import thickness_at as _thickness_at
 
     for occupancy in _solids():
         voxels = np.argwhere(np.ones(occupancy.shape, dtype=bool))

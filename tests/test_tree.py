@@ -7,7 +7,9 @@ import pytest
 from scipy import ndimage
 
 from rigwarp import tree as tree_module
+from rigwarp import tree_ends
 from rigwarp.errors import InputError, SkeletonError
+from rigwarp.tree_thickness import SolidSurface
 from rigwarp.types import NodeKind, VoxelGrid
 
 
@@ -338,7 +340,7 @@ def test_rejects_bad_arguments():
         build_skeleton_tree(curve, solid, smooth_window=-2)
     with pytest.raises(InputError, match="root"):
         build_skeleton_tree(curve, solid, root=0)
-    with pytest.raises(TypeError, match="VoxelGrid"):
+    with pytest.raises(InputError, match="VoxelGrid"):
         build_skeleton_tree(occupancy, solid)
 
 
@@ -407,7 +409,7 @@ def test_region_boundary_is_the_solid_ball_boundary(seed):
     """The end-extension search set: voxels of solid ∩ ball ∩ box with a face neighbour outside it, in C
     order, the same as a dense sweep of the box finds; balls inside the grid, clipped by its faces and by
     a box smaller than the ball, on solids of random noise and of a sphere."""
-    from rigwarp.tree import _region_boundary, _SolidSurface
+    from rigwarp.tree_ends import _region_boundary
 
     rng = np.random.default_rng(seed)
     shape = tuple(rng.integers(8, 24, size=3))
@@ -418,7 +420,7 @@ def test_region_boundary_is_the_solid_ball_boundary(seed):
         centre = np.array(shape) * rng.uniform(0.3, 0.7, size=3)
         occupancy = ((ii - centre[0]) ** 2 + (jj - centre[1]) ** 2 + (kk - centre[2]) ** 2 <= 30).astype(np.uint8)
     size, origin = rng.uniform(0.2, 1.5), rng.normal(size=3)
-    surface = _SolidSurface(VoxelGrid(occupancy, origin, size))
+    surface = SolidSurface(VoxelGrid(occupancy, origin, size))
     for _ in range(12):
         point = origin + rng.uniform(-1, np.array(shape) + 1) * size
         reach = rng.uniform(0.5, 9.0) * size
@@ -448,26 +450,26 @@ def test_pruned_end_search_equals_the_whole_boundary_search(seed, monkeypatch):
         occupancy = ((ii - 15.0) ** 2 + (jj - 13.5) ** 2 + (kk - 12.0) ** 2 <= 121).astype(np.uint8)
     size, origin = rng.uniform(0.2, 1.5), rng.normal(size=3)
     solid = VoxelGrid(occupancy, origin, size)
-    surface = tree_module._SolidSurface(solid)
+    surface = SolidSurface(solid)
     gathered = []
-    boundary_in_columns = tree_module._boundary_in_columns
+    boundary_in_columns = tree_ends._boundary_in_columns
 
     def counted(surface, runs, columns):
         gathered[-1] += len(columns)
         return boundary_in_columns(surface, runs, columns)
 
-    monkeypatch.setattr(tree_module, "_boundary_in_columns", counted)
+    monkeypatch.setattr(tree_ends, "_boundary_in_columns", counted)
     found_targets = pruned_less = 0
     for _ in range(15):
         direction = rng.normal(size=3)
         positions = np.stack([origin + rng.uniform(8, 20, size=3) * size, origin + rng.uniform(0, 28, size=3) * size])
-        search = tree_module._EndSearch(0, 1, direction / np.linalg.norm(direction), rng.uniform(3.0, 11.0) * size)
+        search = tree_ends._EndSearch(0, 1, direction / np.linalg.norm(direction), rng.uniform(3.0, 11.0) * size)
         targets = []
         for unpruned in (10**9, 0):
-            monkeypatch.setattr(tree_module, "_UNPRUNED_COLUMNS", unpruned)
+            monkeypatch.setattr(tree_ends, "_UNPRUNED_COLUMNS", unpruned)
             gathered.append(0)
             targets.append(
-                tree_module._extension_target(search, positions, solid, surface, weights=(1.0, 1.0), min_cos=0.0)
+                tree_ends._extension_target(search, positions, solid, surface, weights=(1.0, 1.0), min_cos=0.0)
             )
         whole, pruned = targets
         assert (whole is None) == (pruned is None)
@@ -481,15 +483,14 @@ def test_pruned_end_search_equals_the_whole_boundary_search(seed, monkeypatch):
 def test_solid_surface_layers():
     """The two layers beside a solid's surface: background voxels touching it across a face (also outside
     the grid) and object voxels with a background face neighbour (the grid's faces count as background)."""
-    from rigwarp.tree import _SolidSurface
 
     occupancy = (np.random.default_rng(4).random((9, 7, 8)) < 0.6).astype(np.uint8)
-    surface = _SolidSurface(VoxelGrid(occupancy, np.zeros(3), 1.0))
+    surface = SolidSurface(VoxelGrid(occupancy, np.zeros(3), 1.0))
     padded = np.pad(occupancy > 0, 1)
     face = ndimage.generate_binary_structure(3, 1)
     outside = np.argwhere(ndimage.binary_dilation(padded, face) & ~padded) - 1
     inside = np.argwhere(padded & ~ndimage.binary_erosion(padded, face, border_value=0)) - 1
     np.testing.assert_array_equal(surface.outside, outside)
     np.testing.assert_array_equal(surface.inside, inside)
-    empty = _SolidSurface(VoxelGrid(np.zeros((3, 3, 3), np.uint8), np.zeros(3), 1.0))
+    empty = SolidSurface(VoxelGrid(np.zeros((3, 3, 3), np.uint8), np.zeros(3), 1.0))
     assert empty.outside.shape == empty.inside.shape == (0, 3)
