@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -22,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp
 
-from benchmarks.report import machine_description, markdown_table, update_section
+from benchmarks.report import best_time, machine_description, markdown_table, update_section
 from rigwarp.mesh_io import load_mesh
 from rigwarp.thin import thin_voxels
 from rigwarp.tree import build_skeleton_tree
@@ -43,15 +42,6 @@ def shared_meshes(data_dir: Path):
         mesh = load_mesh(data_dir / path)
         out.append((Path(path).stem, mesh))
     return out
-
-
-def best_time(work, repeat: int):
-    best, result = float("inf"), None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        result = work()
-        best = min(best, time.perf_counter() - start)
-    return best, result
 
 
 def main() -> int:

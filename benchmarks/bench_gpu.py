@@ -1,9 +1,10 @@
 """GPU benchmark: per-stage times on CUDA beside the CPU, and CPU == CUDA checks, in one run.
 
-Run on a machine with a CUDA device (the device tool's H100; ``benchmarks/device_run.sh`` is the
-whole run there, install included):
+Run on a machine with a CUDA device, after an install (``pip install -e .``), the start-up timing
+(``rigwarp warmup --device cuda``, cold then warm) and the CUDA tests (``pytest tests -k cuda``),
+whose results the section's notes quote:
 
-    python benchmarks/bench_gpu.py --data DATA_DIR --json results.json
+    python benchmarks/bench_gpu.py --data DATA_DIR --json results.json --repeat 2
 
 then, wherever BENCHMARKS.md lives, regenerate its ``gpu`` section from the saved results:
 
@@ -31,16 +32,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.report import best_time as _best
+
 SIZES = (0.0065, 0.004, 0.0025, 0.0015)
-
-
-def _best(work, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        out = work()
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 def _meshes(data: Path):
