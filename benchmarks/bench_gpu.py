@@ -1,9 +1,10 @@
 """GPU benchmark: per-stage times on CUDA beside the CPU, and CPU == CUDA checks, in one run.
 
-Run on a machine with a CUDA device (the device tool's H100; ``benchmarks/device_run.sh`` is the
-whole run there, install included):
+Run on a machine with a CUDA device, after an install (``pip install -e .``), the start-up timing
+(``rigwarp warmup --device cuda``, cold then warm) and the CUDA tests (``pytest tests -k cuda``),
+whose results the section's notes quote:
 
-    python benchmarks/bench_gpu.py --data DATA_DIR --json results.json
+    python benchmarks/bench_gpu.py --data DATA_DIR --json results.json --repeat 2
 
 then, wherever BENCHMARKS.md lives, regenerate its ``gpu`` section from the saved results:
 
@@ -31,16 +32,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.report import best_time as _best
+
 SIZES = (0.0065, 0.004, 0.0025, 0.0015)
-
-
-def _best(work, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        out = work()
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 def _meshes(data: Path):
@@ -70,8 +64,8 @@ def _resident(mesh, size: float, device: str, loop: str):
 
 
 def _read_back(solid, curve):
-    """The grids on the host as the pipeline gets them (``rigwarp.pipeline.grids_to_host``) and the curve's voxels."""
-    from rigwarp.pipeline import grids_to_host
+    """The grids on the host as the pipeline gets them (``rigwarp.extract.grids_to_host``) and the curve's voxels."""
+    from rigwarp.extract import grids_to_host
 
     solid_grid, curve_grid, curve_voxels = grids_to_host(solid, curve, np.zeros(3), 1.0)
     return solid_grid.occupancy, curve_grid.occupancy, curve_voxels

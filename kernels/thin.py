@@ -127,6 +127,8 @@ def dilate26(s: wp.uint32) -> wp.uint32:
     return s
 
 
+# dilate6 mirrors dilate26's three shift lines on purpose, but each line shifts the *original* set
+# (the union of the six face shifts), where dilate26 shifts the set grown so far (their composition).
 @wp.func
 def dilate6(s: wp.uint32) -> wp.uint32:
     """6-dilation of a bit set inside the 3x3x3 cube."""
@@ -168,13 +170,6 @@ def is_simple(mask: wp.uint32) -> bool:
             break
         component = grown
     return component == objects
-
-
-@wp.kernel
-def simple_test_kernel(masks: wp.array[wp.uint32], simple: wp.array[wp.uint8]):
-    """Evaluate :func:`is_simple` on given neighbourhood masks (for tests)."""
-    tid = wp.tid()
-    simple[tid] = wp.where(is_simple(masks[tid]), wp.uint8(1), wp.uint8(0))
 
 
 @wp.func

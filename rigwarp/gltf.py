@@ -42,7 +42,9 @@ import numpy as np
 import pygltflib
 from scipy.spatial.transform import Rotation
 
+from ._version import __version__
 from .errors import InputError
+from .transforms import decompose, quaternions
 from .types import JointAnimation, Mesh, Rig
 from .writing import check_asset, plain_metadata, replace_atomically
 
@@ -103,17 +105,14 @@ def _decompose(transforms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     Raises:
         InputError: If a transform has a shear, a reflection or a zero scale (glTF TRS cannot hold it).
     """
-    linear = transforms[:, :3, :3]
-    scales = np.linalg.norm(linear, axis=1)  # column norms: M = R @ diag(s)
+    translations, rotations, scales = decompose(transforms)
     if np.any(scales < 1e-12):
         raise InputError("a joint transform has a zero scale; glTF joint nodes need invertible transforms")
-    rotations = linear / scales[:, None, :]
     if np.any(np.linalg.det(rotations) < 0):
         raise InputError("a joint transform is a reflection; glTF joint nodes cannot hold a negative determinant")
     if np.abs(np.einsum("jki,jkl->jil", rotations, rotations) - np.eye(3)).max() > 1e-4:
         raise InputError("a joint transform has a shear; glTF joint nodes take translation, rotation and scale only")
-    quats = Rotation.from_matrix(rotations).as_quat()
-    return transforms[:, :3, 3].copy(), quats, scales
+    return translations, quaternions(rotations), scales
 
 
 # ---------------------------------------------------------------------------------------------- buffer
@@ -305,8 +304,6 @@ def write_gltf(
         mesh.meters_per_unit if meters_per_unit is None else meters_per_unit,
     )
 
-    from . import __version__
-
     gltf = pygltflib.GLTF2(
         asset=pygltflib.Asset(version="2.0", generator=f"rigwarp {__version__}"),
         scene=0,
@@ -324,8 +321,20 @@ def write_gltf(
         gltf.asset.extras = plain_metadata(metadata)
     buffer = _BufferBuilder(gltf)
 
-    # Mesh attributes, in glTF's frame.
-    positions = scale * (vertices @ rotation.T)
+    positions = scale * (vertices @ rotation.T)  # glTF's frame
+    _add_skinned_mesh(gltf, buffer, mesh, positions, faces, joint_indices, joint_weights, joint_count)
+    joint_nodes = _add_skeleton(gltf, buffer, rig, parents, scale, rotation, mesh.name)
+
+    if animation is not None:
+        _add_animation(gltf, buffer, animation, scale, rotation, joint_nodes, animation_name)
+
+    blob = buffer.blob()
+    gltf.buffers.append(pygltflib.Buffer(byteLength=len(blob)))
+    return _save_atomically(gltf, blob, target)
+
+
+def _add_skinned_mesh(gltf, buffer, mesh: Mesh, positions, faces, joint_indices, joint_weights, joint_count) -> None:
+    """Mesh 0 with its material: positions (V, 3) [glTF units] and normals, JOINTS_k/WEIGHTS_k sets, indices."""
     attributes = pygltflib.Attributes(
         POSITION=buffer.add(
             positions,
@@ -389,12 +398,19 @@ def write_gltf(
         )
     )
 
-    # Joints: node 0 is the mesh, nodes 1..J the joints in rig order.
+
+def _add_skeleton(gltf, buffer, rig: Rig, parents, scale: float, rotation, name: str) -> list[int]:
+    """Node 0 (the mesh), nodes 1..J the joints in rig order with their rest TRS, the skin and the scene.
+
+    Returns:
+        The joints' node indices (1..J).
+    """
+    joint_count = rig.joint_count
     rest = _conjugate(rig.rest_transforms, scale, rotation)
     bind = _conjugate(rig.bind_transforms, scale, rotation)
     translations, quats, scales = _decompose(rest)
     joint_nodes = list(range(1, joint_count + 1))
-    gltf.nodes.append(pygltflib.Node(name=mesh.name or "mesh", mesh=0, skin=0))
+    gltf.nodes.append(pygltflib.Node(name=name or "mesh", mesh=0, skin=0))
     for j, name in enumerate(rig.joint_names):
         node = pygltflib.Node(name=str(name))
         _node_trs(node, translations[j], quats[j], scales[j])
@@ -419,14 +435,8 @@ def write_gltf(
             skeleton=roots[0] if len(roots) == 1 else None,
         )
     )
-    gltf.scenes.append(pygltflib.Scene(name=mesh.name or "scene", nodes=[0, *roots]))
-
-    if animation is not None:
-        _add_animation(gltf, buffer, animation, scale, rotation, joint_nodes, animation_name)
-
-    blob = buffer.blob()
-    gltf.buffers.append(pygltflib.Buffer(byteLength=len(blob)))
-    return _save_atomically(gltf, blob, target)
+    gltf.scenes.append(pygltflib.Scene(name=name or "scene", nodes=[0, *roots]))
+    return joint_nodes
 
 
 def _add_animation(

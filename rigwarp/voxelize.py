@@ -8,17 +8,16 @@ The kernels live in :mod:`rigwarp.kernels.voxelize`.
 from __future__ import annotations
 
 import enum
-import math
 import warnings
 
 import numpy as np
 import warp as wp
 
-from . import diagnose as _diagnose
+from . import memory as _memory
 from .device import resolve_device
-from .errors import InputError
+from .errors import InputError, is_integer
 from .kernels import voxelize as _kernels
-from .mesh_io import mesh_topology, orient_faces
+from .mesh_topology import mesh_topology, orient_faces
 from .types import Mesh, VoxelGrid
 
 __all__ = [
@@ -29,9 +28,6 @@ __all__ = [
     "voxelize_mesh",
     "voxelize_mesh_device",
 ]
-
-# Device memory per voxel [bytes]: uint8 occupancy + int32 crossings (+ int32 touches for the winding test).
-_BYTES_PER_VOXEL = {"crossings": 5, "winding": 9}
 
 
 class InsideTest(str, enum.Enum):
@@ -49,63 +45,15 @@ class InsideTest(str, enum.Enum):
     WINDING = "winding"
 
 
-def voxel_length(mesh: Mesh, *, voxel_size: float = 0.0065, voxel_length: float | None = None) -> float:
-    """Absolute voxel edge length [mesh units].
-
-    Args:
-        mesh: The mesh whose :attr:`~rigwarp.types.Mesh.extent` relative sizes refer to.
-        voxel_size: Edge length as a fraction of the mesh's largest bounding-box edge (its "height");
-            the default 0.0065 is 0.65 %.
-        voxel_length [mesh units]: Absolute edge length; overrides ``voxel_size`` when given.
-
-    Raises:
-        InputError: If the size used is not a finite positive number, or the mesh has zero extent.
-    """
-    extent = mesh.extent if len(mesh.vertices) else 0.0
-    return _resolve_length(mesh.name, extent, voxel_size, voxel_length)
-
-
-def _resolve_length(name: str, extent: float, voxel_size: float, length: float | None) -> float:
-    if length is not None:
-        _check_positive("voxel_length", length)
-        return float(length)
-    _check_positive("voxel_size", voxel_size)
-    if voxel_size > 1.0:
-        raise InputError(
-            f"voxel_size is a fraction of the mesh's height and must be at most 1, got {voxel_size}; "
-            "pass voxel_length for an absolute size"
-        )
-    if not extent > 0:
-        raise InputError(f"{name}: the mesh has zero extent, so a relative voxel_size is undefined; pass voxel_length")
-    return float(voxel_size) * extent
-
-
-def grid_shape(bounds: np.ndarray, length: float, padding: int) -> tuple[tuple[int, int, int], np.ndarray]:
-    """Shape and origin of the padded grid around ``bounds``.
-
-    Args:
-        bounds [mesh units]: Shape (2, 3): minimum and maximum corner.
-        length [mesh units]: Voxel edge length.
-        padding [voxels]: Empty layers outside the box on every side.
-
-    Returns:
-        ``(nx, ny, nz)`` and the origin (corner of voxel 0) [mesh units], shape (3,), float64. The
-        box is centred in the grid; every voxel centre outside the box lies in the padding, so at
-        least ``padding`` layers on every side are empty.
-    """
-    lo, hi = np.asarray(bounds, dtype=np.float64)
-    span = hi - lo
-    inner = np.maximum(np.ceil(span / length).astype(np.int64), 1)
-    shape = inner + 2 * padding
-    origin = lo - (inner * length - span) / 2 - padding * length
-    return (int(shape[0]), int(shape[1]), int(shape[2])), origin
+# The grid planning lives in rigwarp.memory (below this stage, so the memory checks can use it);
+# these names stay here, where the voxelize API has always offered them.
+voxel_length = _memory.resolve_voxel_length
+grid_shape = _memory.grid_shape
 
 
 def estimate_voxelize_bytes(shape: tuple[int, int, int], inside: InsideTest | str = "crossings") -> int:
     """Peak device memory [bytes] that :func:`voxelize_mesh` needs for a grid of ``shape`` (mesh buffers excluded)."""
-    test = InsideTest(inside)
-    per_voxel = _BYTES_PER_VOXEL["winding" if test is InsideTest.WINDING else "crossings"]
-    return int(np.prod(shape, dtype=np.int64)) * per_voxel
+    return _memory.voxelize_device_bytes(shape, winding=InsideTest(inside) is InsideTest.WINDING)
 
 
 def voxelize_mesh(
@@ -132,7 +80,7 @@ def voxelize_mesh(
 
     Returns:
         Grid with ``occupancy`` a host numpy array of shape (nx, ny, nz), uint8, 1 where the voxel
-        centre is inside; voxel (i, j, k) is centred at ``origin + (ijk + 0.5) * voxel_size``.
+        centre is inside; voxel (i, j, k) is centred at ``origin + (ijk + 0.5) * voxel_length``.
         A mesh without triangles gives an empty (0, 0, 0) grid.
 
     Raises:
@@ -140,19 +88,13 @@ def voxelize_mesh(
             would exceed ``max_voxels`` or the device's free memory (checked before allocating;
             the message names a voxel size that fits).
     """
-    occupancy, origin, length = voxelize_mesh_device(
-        mesh,
-        voxel_size=voxel_size,
-        voxel_length=voxel_length,
-        inside=inside,
-        padding=padding,
-        max_voxels=max_voxels,
-        device=device,
-        _warning_level=3,
+    occupancy, origin, length = _voxelize_device(
+        mesh, voxel_size, voxel_length, inside, padding, max_voxels, device, stacklevel=3
     )
-    return VoxelGrid(occupancy=occupancy.numpy(), origin=origin, voxel_size=length)
+    return VoxelGrid(occupancy=occupancy.numpy(), origin=origin, voxel_length=length)
 
 
+# The same keywords as voxelize_mesh, on purpose: the device form of one call.
 def voxelize_mesh_device(
     mesh: Mesh,
     *,
@@ -162,7 +104,6 @@ def voxelize_mesh_device(
     padding: int = 1,
     max_voxels: int = 512**3,
     device: wp.DeviceLike = None,
-    _warning_level: int = 2,
 ) -> tuple[wp.array, np.ndarray, float]:
     """Like :func:`voxelize_mesh`, leaving the occupancy on the device (for :func:`rigwarp.thin.thin_device`).
 
@@ -177,103 +118,145 @@ def voxelize_mesh_device(
     Raises:
         As for :func:`voxelize_mesh`.
     """
+    return _voxelize_device(mesh, voxel_size, voxel_length, inside, padding, max_voxels, device, stacklevel=3)
+
+
+def _voxelize_device(
+    mesh: Mesh,
+    voxel_size: float,
+    voxel_length: float | None,
+    inside: InsideTest | str,
+    padding: int,
+    max_voxels: int,
+    device: wp.DeviceLike,
+    *,
+    stacklevel: int,
+) -> tuple[wp.array, np.ndarray, float]:
+    """:func:`voxelize_mesh_device`, its warnings attributed ``stacklevel`` frames up (the public caller's caller).
+
+    The steps: check the options, plan the grid (:mod:`rigwarp.memory`), choose the inside test and
+    orient the faces (one weld serves both), refuse a grid too large, then launch the kernels.
+    """
     device = resolve_device(device)
-    try:
-        test = InsideTest(inside)
-    except ValueError:
-        raise InputError(f"inside must be one of {[t.value for t in InsideTest]}, got {inside!r}") from None
-    if isinstance(padding, bool) or not isinstance(padding, (int, np.integer)) or padding < 1:
-        raise InputError(f"padding must be an integer >= 1 (empty voxel layers), got {padding!r}")
-    if isinstance(max_voxels, bool) or not isinstance(max_voxels, (int, np.integer)) or max_voxels < 1:
-        raise InputError(f"max_voxels must be a positive integer, got {max_voxels!r}")
+    test = _check_options(inside, padding, max_voxels)
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
     if len(faces) == 0:
         if voxel_length is not None:
-            _check_positive("voxel_length", voxel_length)
-        _check_positive("voxel_size", voxel_size)
+            _memory.check_finite_positive("voxel_length", voxel_length)
+        _memory.check_finite_positive("voxel_size", voxel_size)
+        # No extent to take a fraction of: the empty grid keeps the number it was given.
         return wp.zeros((0, 0, 0), dtype=wp.uint8, device=device), np.zeros(3), float(voxel_length or voxel_size)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     bounds = mesh.bounds
     extent = float(np.max(bounds[1] - bounds[0]))
-    length = _resolve_length(mesh.name, extent, voxel_size, voxel_length)
+    length = _memory.resolve_length(mesh.name, extent, voxel_size, voxel_length)
     padding = int(padding)
-    shape, origin = grid_shape(bounds, length, padding)
-    # One weld and edge sort serves both the inside-test choice and the winding check; a closed,
-    # consistently wound mesh (the usual case) needs neither the weld nor the re-winding walk.
+    shape, origin = _memory.grid_shape(bounds, length, padding)
     wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
-    topology = None
-    if test is InsideTest.AUTO:
-        topology = mesh_topology(faces, vertices, device=device, device_faces=wp_faces)
-        open_edges = topology.boundary_edge_count
-        test = InsideTest.WINDING if open_edges else InsideTest.CROSSINGS
-        if open_edges:
-            warnings.warn(
-                f"{mesh.name}: the mesh has {open_edges} boundary edges (holes), so voxels are classified "
-                "by generalized winding number (slower); close the holes for exact signed crossings",
-                stacklevel=_warning_level,
-            )
-    _check_grid_size(mesh.name, extent, shape, bounds, length, padding, int(max_voxels), test)
-    _check_memory(mesh.name, extent, shape, bounds, length, padding, test, device)
-
-    faces, flipped = orient_faces(vertices, faces, topology=topology)
-    if flipped:
-        warnings.warn(
-            f"{mesh.name}: {flipped} of {len(faces)} triangles were wound against their neighbours; "
-            "voxelizing with them re-wound consistently (outward)",
-            stacklevel=_warning_level,
-        )
-        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
-    nx, ny, nz = shape
+    test, topology = _choose_inside_test(mesh.name, test, vertices, faces, wp_faces, device, stacklevel + 1)
+    winding = test is InsideTest.WINDING
+    _memory.check_voxelize_grid(mesh.name, extent, shape, bounds, length, padding, int(max_voxels), winding=winding)
+    _memory.check_voxelize_memory(mesh.name, extent, shape, bounds, length, padding, device, winding=winding)
+    wp_vertices = wp.array(vertices, dtype=wp.vec3d, device=device)
+    faces, wp_faces = _oriented_faces(
+        mesh.name, vertices, faces, wp_vertices, wp_faces, topology, device, stacklevel + 1
+    )
     with wp.ScopedDevice(device):
-        wp_vertices = wp.array(vertices, dtype=wp.vec3d, device=device)
-        if _signed_volume(wp_vertices, wp_faces, vertices.mean(axis=0), device) < 0:
-            warnings.warn(
-                f"{mesh.name}: the mesh's signed volume is negative (faces wound clockwise seen from outside); "
-                "voxelizing it with the winding flipped",
-                stacklevel=_warning_level,
-            )
-            faces = faces[:, [0, 2, 1]]
-            wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
-        crossings = wp.zeros(shape, dtype=wp.int32, device=device)
-        touches = wp.zeros(shape if test is InsideTest.WINDING else (1, 1, 1), dtype=wp.int32, device=device)
-        occupancy = wp.empty(shape, dtype=wp.uint8, device=device)
-        wp_origin = wp.vec3d(*origin)
-        wp.launch(
-            _kernels.scatter_crossings_kernel,
-            dim=len(faces),
-            inputs=[wp_vertices, wp_faces, wp_origin, wp.float64(length), nx, ny, nz, int(test is InsideTest.WINDING)],
-            outputs=[crossings, touches],
-            device=device,
-        )
-        if test is InsideTest.CROSSINGS:
-            wp.launch(
-                _kernels.fill_crossings_kernel, dim=(nx, ny), inputs=[crossings], outputs=[occupancy], device=device
-            )
-        else:
-            del crossings
-            mesh_wp = wp.Mesh(
-                points=wp.array(vertices.astype(np.float32), dtype=wp.vec3, device=device),
-                indices=wp.array(faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=device),
-                support_winding_number=True,
-            )
-            max_dist = float(4.0 * np.linalg.norm(np.array(shape) * length) + 1.0)
-            wp.launch(
-                _kernels.fill_winding_kernel,
-                dim=(nx, ny),
-                inputs=[mesh_wp.id, touches, wp_origin, wp.float64(length), max_dist],
-                outputs=[occupancy],
-                device=device,
-            )
+        occupancy = _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, device)
     return occupancy, origin, length
 
 
-def _check_positive(name: str, value: float) -> None:
+def _check_options(inside: InsideTest | str, padding: int, max_voxels: int) -> InsideTest:
+    """The inside test named by ``inside``, after checking it, ``padding`` and ``max_voxels``."""
     try:
-        ok = math.isfinite(float(value)) and float(value) > 0
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise InputError(f"{name} must be a finite positive number, got {value!r}")
+        test = InsideTest(inside)
+    except ValueError:
+        raise InputError(f"inside must be one of {[t.value for t in InsideTest]}, got {inside!r}") from None
+    if not is_integer(padding) or padding < 1:
+        raise InputError(f"padding must be an integer >= 1 (empty voxel layers), got {padding!r}")
+    if not is_integer(max_voxels) or max_voxels < 1:
+        raise InputError(f"max_voxels must be a positive integer, got {max_voxels!r}")
+    return test
+
+
+def _choose_inside_test(name, test, vertices, faces, wp_faces, device, stacklevel):
+    """Resolve ``AUTO`` to crossings (closed mesh) or winding (holes, with a warning).
+
+    Returns:
+        The test and the mesh topology computed for it (``None`` where ``test`` was not ``AUTO``);
+        the topology also serves the winding check, so a closed, consistently wound mesh (the usual
+        case) needs neither a second weld nor the re-winding walk.
+    """
+    if test is not InsideTest.AUTO:
+        return test, None
+    topology = mesh_topology(faces, vertices, device=device, device_faces=wp_faces)
+    open_edges = topology.boundary_edge_count
+    if open_edges:
+        warnings.warn(
+            f"{name}: the mesh has {open_edges} boundary edges (holes), so voxels are classified "
+            "by generalized winding number (slower); close the holes for exact signed crossings",
+            stacklevel=stacklevel,
+        )
+    return (InsideTest.WINDING if open_edges else InsideTest.CROSSINGS), topology
+
+
+def _oriented_faces(name, vertices, faces, wp_vertices, wp_faces, topology, device, stacklevel):
+    """Faces re-wound consistently with their neighbours, then outward as a whole (each with a warning).
+
+    Returns:
+        ``faces`` (F, 3) int64 and the same as a Warp ``vec3i`` array on ``device``.
+    """
+    faces, flipped = orient_faces(vertices, faces, topology=topology)
+    if flipped:
+        warnings.warn(
+            f"{name}: {flipped} of {len(faces)} triangles were wound against their neighbours; "
+            "voxelizing with them re-wound consistently (outward)",
+            stacklevel=stacklevel,
+        )
+        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
+    if _signed_volume(wp_vertices, wp_faces, vertices.mean(axis=0), device) < 0:
+        warnings.warn(
+            f"{name}: the mesh's signed volume is negative (faces wound clockwise seen from outside); "
+            "voxelizing it with the winding flipped",
+            stacklevel=stacklevel,
+        )
+        faces = faces[:, [0, 2, 1]]
+        wp_faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=device)
+    return faces, wp_faces
+
+
+def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, device) -> wp.array:
+    """Launch the crossing scatter, then the crossings or winding fill: the occupancy, (nx, ny, nz) uint8."""
+    nx, ny, nz = shape
+    crossings = wp.zeros(shape, dtype=wp.int32, device=device)
+    touches = wp.zeros(shape if test is InsideTest.WINDING else (1, 1, 1), dtype=wp.int32, device=device)
+    occupancy = wp.empty(shape, dtype=wp.uint8, device=device)
+    wp_origin = wp.vec3d(*origin)
+    wp.launch(
+        _kernels.scatter_crossings_kernel,
+        dim=len(faces),
+        inputs=[wp_vertices, wp_faces, wp_origin, wp.float64(length), nx, ny, nz, int(test is InsideTest.WINDING)],
+        outputs=[crossings, touches],
+        device=device,
+    )
+    if test is InsideTest.CROSSINGS:
+        wp.launch(_kernels.fill_crossings_kernel, dim=(nx, ny), inputs=[crossings], outputs=[occupancy], device=device)
+        return occupancy
+    del crossings
+    mesh_wp = wp.Mesh(
+        points=wp.array(vertices.astype(np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=device),
+        support_winding_number=True,
+    )
+    max_dist = float(4.0 * np.linalg.norm(np.array(shape) * length) + 1.0)
+    wp.launch(
+        _kernels.fill_winding_kernel,
+        dim=(nx, ny),
+        inputs=[mesh_wp.id, touches, wp_origin, wp.float64(length), max_dist],
+        outputs=[occupancy],
+        device=device,
+    )
+    return occupancy
 
 
 def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, device) -> float:
@@ -291,67 +274,3 @@ def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, devi
         device=device,
     )
     return float(volumes.numpy().sum() / 6.0)
-
-
-def _check_grid_size(
-    name: str,
-    extent: float,
-    shape: tuple[int, int, int],
-    bounds: np.ndarray,
-    length: float,
-    padding: int,
-    max_voxels: int,
-    test: InsideTest,
-) -> None:
-    count = int(np.prod(shape, dtype=np.int64))
-    if count <= max_voxels:
-        return
-    fit = length * (count / max_voxels) ** (1.0 / 3.0)
-    while int(np.prod(grid_shape(bounds, fit, padding)[0], dtype=np.int64)) > max_voxels:
-        fit *= 1.01
-    gib = estimate_voxelize_bytes(shape, test) / 2**30
-    raise InputError(
-        f"{name}: a voxel of {length:.6g} mesh units gives a {shape[0]}x{shape[1]}x{shape[2]} grid "
-        f"({count:,} voxels, about {gib:.1f} GiB of device memory), more than max_voxels={max_voxels:,}; "
-        f"use voxel_size >= {math.ceil(fit / extent * 1e6) / 1e6:.6g} (of the mesh's height {extent:.6g}) "
-        f"or voxel_length >= {_round_up(fit):.6g}, or raise max_voxels"
-    )
-
-
-def _check_memory(
-    name: str,
-    extent: float,
-    shape: tuple[int, int, int],
-    bounds: np.ndarray,
-    length: float,
-    padding: int,
-    test: InsideTest,
-    device: wp.Device,
-) -> None:
-    """Refuse a grid whose buffers (:func:`estimate_voxelize_bytes` + the host result) exceed the free memory."""
-    free = _diagnose.available_memory_bytes(device)
-    if free is None:
-        return
-
-    def need(grid: tuple[int, int, int]) -> int:
-        device_bytes = estimate_voxelize_bytes(grid, test)
-        host_bytes = int(np.prod(grid, dtype=np.int64))  # the uint8 occupancy read back
-        return device_bytes + host_bytes if device.is_cpu else device_bytes
-
-    budget = 0.8 * free  # the rest for the mesh buffers, Python and whatever else runs
-    if need(shape) <= budget:
-        return
-    fit = length * (need(shape) / budget) ** (1.0 / 3.0)
-    while need(grid_shape(bounds, fit, padding)[0]) > budget:
-        fit *= 1.01
-    raise InputError(
-        f"{name}: a voxel of {length:.6g} mesh units gives a {shape[0]}x{shape[1]}x{shape[2]} grid needing about "
-        f"{need(shape) / 2**30:.2f} GiB, but only {free / 2**30:.2f} GiB is free on {device.alias}; "
-        f"use voxel_size >= {math.ceil(fit / extent * 1e6) / 1e6:.6g} or voxel_length >= {_round_up(fit):.6g}"
-    )
-
-
-def _round_up(value: float, digits: int = 6) -> float:
-    """``value`` rounded up to ``digits`` significant digits, so a suggested size is never too small."""
-    scale = 10.0 ** (digits - 1 - math.floor(math.log10(value)))
-    return math.ceil(value * scale) / scale
