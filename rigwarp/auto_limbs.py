@@ -57,7 +57,7 @@ from scipy.sparse.csgraph import dijkstra
 from .errors import InputError, SkeletonError
 from .limb_picks import end_listing, resolve_limb_nodes
 from .limb_tags import LIMBS, find_limb_joints
-from .polyline import arc_lengths, at_arc_length
+from .polyline import arc_lengths, at_arc_length, polyline_length
 from .types import GeometricSkeleton, LogicSkeleton
 
 __all__ = [
@@ -292,7 +292,7 @@ class _Tree:
         parent = geometric.parents[child]
         step = np.linalg.norm(geometric.positions[child] - geometric.positions[parent], axis=1)
         # csgraph drops explicit zeros; keep coincident nodes joined by a negligible length.
-        step = np.maximum(step, 1e-9 * max(geometric.voxel_size, 1e-12))
+        step = np.maximum(step, 1e-9 * max(geometric.voxel_length, 1e-12))
         self.graph = coo_matrix((np.concatenate([step, step]), (np.r_[child, parent], np.r_[parent, child])), (n, n))
         self.graph = self.graph.tocsr()
         self._dist: dict[int, np.ndarray] = {}
@@ -434,8 +434,7 @@ def _proportions(logic: LogicSkeleton | None, limb_joints: Mapping[str, str] | N
         chest = shared[-1]
 
         def length(chain: list[int]) -> float:
-            p = world[chain]
-            return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(chain) > 1 else 0.0
+            return polyline_length(world[chain])
 
         def below(chain: list[int], joint: int) -> list[int]:
             return chain[chain.index(joint) :]

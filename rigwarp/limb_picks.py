@@ -35,7 +35,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from .errors import InputError, SkeletonError
+from .errors import InputError, SkeletonError, is_integer
 from .limb_tags import LIMBS
 from .types import GeometricSkeleton
 
@@ -96,7 +96,7 @@ def resolve_limb_nodes(
     end_set = set(geometric.end_nodes.tolist())
     for tag in (t for t in LIMBS if t in limbs):
         pick = limbs[tag]
-        if isinstance(pick, (int, np.integer)) and not isinstance(pick, bool):
+        if is_integer(pick):
             node = int(pick)
             if node not in end_set:
                 raise InputError(f"limb {tag}={node}: node {node} is not an end node; end nodes: {listing}")
@@ -170,7 +170,7 @@ def _model_size(geometric: GeometricSkeleton) -> float:
     occupancy = geometric.solid.occupancy
     occupied = [np.flatnonzero(occupancy.any(axis=tuple(b for b in range(3) if b != a))) for a in range(3)]
     if all(len(o) for o in occupied):
-        return float(max(o[-1] - o[0] + 1 for o in occupied) * geometric.voxel_size)
+        return float(max(o[-1] - o[0] + 1 for o in occupied) * geometric.voxel_length)
     return float(np.ptp(geometric.positions, axis=0).max()) if geometric.node_count else 1.0
 
 
@@ -228,7 +228,7 @@ class _BodyDistances:
         radius = int(np.ceil(1.25 * nearest)) + 2
         while True:
             reach = self._reach_in_box(start, radius)
-            best = float(np.min(reach)) / geometric.voxel_size
+            best = float(np.min(reach)) / geometric.voxel_length
             if best <= radius or radius >= max(self.occupancy.shape):
                 break
             # No node within the box's reach (a point in a wide part): a larger box.
@@ -254,7 +254,7 @@ class _BodyDistances:
         shape = np.array(self.occupancy.shape)
         lo, hi = np.clip(at - reach, 0, shape), np.clip(at + reach + 1, 0, shape)
         voxels = np.argwhere(self.occupancy[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]) + lo
-        tolerance = _OFF_BODY_VOXELS * solid.voxel_size
+        tolerance = _OFF_BODY_VOXELS * solid.voxel_length
         if len(voxels) == 0 or np.min(np.linalg.norm(solid.centers(voxels) - point, axis=1)) > tolerance:
             voxels = np.argwhere(self.occupancy)
         distance = np.linalg.norm(solid.centers(voxels) - point, axis=1)
@@ -283,14 +283,14 @@ class _BodyDistances:
         graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), (count, count))
         steps = dijkstra(graph.tocsr(), directed=False, indices=int(ids[tuple(start - lo)]), limit=float(radius))
         in_box = np.all((self.entry_voxels >= lo) & (self.entry_voxels < hi), axis=1)
-        entry = steps[ids[tuple((self.entry_voxels[in_box] - lo).T)]] * self.geometric.voxel_size
+        entry = steps[ids[tuple((self.entry_voxels[in_box] - lo).T)]] * self.geometric.voxel_length
         nodes = self.entries[in_box]
         if len(nodes) == 0:
             return np.full(len(self.along_tree), np.inf)
         return np.min(entry[None, :] + self.along_tree[:, nodes], axis=1)
 
     def _check_on_body(self, tag: str, point: np.ndarray, gap: float, size: float) -> None:
-        tolerance = _OFF_BODY_VOXELS * self.geometric.voxel_size
+        tolerance = _OFF_BODY_VOXELS * self.geometric.voxel_length
         if gap > tolerance:
             raise InputError(
                 f"limb {tag}={tuple(point.round(4).tolist())}: the point is {gap:.4g} away from the body "

@@ -201,19 +201,22 @@ def rig(
         voxel_size, voxel_length, max_voxels, device: As for :func:`extract_skeleton`.
     """
     mesh, logic = as_mesh(mesh), _as_logic(skeleton)
-    labelled = extract_labelled(
-        mesh,
-        logic,
-        limbs=limbs,
-        limb_joints=limb_joints,
-        voxel_size=voxel_size,
-        voxel_length=voxel_length,
-        max_voxels=max_voxels,
-        device=device,
+    grid = dict(voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device)
+    return _fit_labelled(mesh, logic, StageTimer(None), limbs, limb_joints, joint_placement, grid)[1]
+
+
+def _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid) -> tuple[LabelledSkeleton, Rig]:
+    """:func:`extract_labelled` then :func:`rigwarp.fit.fit`, timed into ``stages`` (``label``, ``fit``)."""
+    start = time.perf_counter()
+    labelled = extract_labelled(mesh, logic, limbs=limbs, limb_joints=limb_joints, on_stage=stages.on_stage, **grid)
+    geometric = labelled.geometric
+    stages.timings.update({k: v for k, v in geometric.timings.items() if k in ("voxelize", "thin", "tree")})
+    # Extractions at finer sizes and the labelling, beyond the chosen extraction's own stages.
+    stages.timings["label"] = time.perf_counter() - start - sum(geometric.timings.values())
+    fitted = stages.run(
+        "fit", fit, logic, geometric, limbs=labelled.limb_nodes, limb_joints=limb_joints, joint_placement=joint_placement
     )
-    return fit(
-        logic, labelled.geometric, limbs=labelled.limb_nodes, limb_joints=limb_joints, joint_placement=joint_placement
-    )
+    return labelled, fitted
 
 
 # rig's keywords again, on purpose: rig_to_usd is rig plus skinning, motion and writing.
@@ -252,25 +255,9 @@ def rig_to_usd(
     stages = StageTimer(on_stage)
     mesh = stages.run("load", as_mesh, mesh)
     logic = stages.run("load skeleton", _as_logic, skeleton)
-    start = time.perf_counter()
-    labelled = extract_labelled(
-        mesh,
-        logic,
-        limbs=limbs,
-        limb_joints=limb_joints,
-        voxel_size=voxel_size,
-        voxel_length=voxel_length,
-        max_voxels=max_voxels,
-        device=device,
-        on_stage=on_stage,
-    )
+    grid = dict(voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device)
+    labelled, fitted = _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid)
     geometric, occupancy = labelled.geometric, labelled.occupancy
-    stages.timings.update({k: v for k, v in geometric.timings.items() if k in ("voxelize", "thin", "tree")})
-    # Extractions at finer sizes and the labelling, beyond the chosen extraction's own stages.
-    stages.timings["label"] = time.perf_counter() - start - sum(geometric.timings.values())
-    fitted = stages.run(
-        "fit", fit, logic, geometric, limbs=labelled.limb_nodes, limb_joints=limb_joints, joint_placement=joint_placement
-    )
     indices, weights = stages.run(
         "skin",
         skin_weights,
