@@ -11,38 +11,93 @@ all. Conventions shared by every stage are stated once in :mod:`rigwarp.types`.
 # mapped into the package by the install (pyproject's [tool.setuptools.package-dir]); from a source
 # checkout, install it editable (``pip install -e .``) for the same mapping.
 from ._version import __version__ as __version__
-from .auto_limbs import LimbLabelError, LimbProposal, auto_limbs, propose_limbs
-from .errors import InputError, RigwarpError, SkeletonError
-from .fit import assign_root, fit
-from .gltf import write_gltf
-from .limb_picks import resolve_limb_nodes
-from .limb_tags import LIMBS, LimbJoints, find_limb_joints
-from .mesh_io import load_mesh
-from .pipeline import RigResult, extract_skeleton, rig, rig_to_usd
-from .retarget import retarget_motion
-from .skeleton_io import load_skeleton
-from .skin import skin_weights
-from .thin import thin_voxels
-from .tree import build_skeleton_tree
-from .types import (
-    GeometricSkeleton,
-    JointAnimation,
-    LogicSkeleton,
-    Mesh,
-    Motion,
-    NodeKind,
-    Rig,
-    Segment,
-    VoxelGrid,
-)
-from .usdskel import write_inspect_stage, write_usd
-from .voxelize import voxelize_mesh
+
+# Each public name -> the module that defines it. They are imported on first use (PEP 562), so
+# `rigwarp --help` or `import rigwarp.errors` does not pay for Warp, scipy, pxr and the rest; a
+# static reader (and a type checker) sees the same names through the TYPE_CHECKING imports below.
+_WHERE = {
+    "LimbLabelError": "auto_limbs",
+    "LimbProposal": "auto_limbs",
+    "NotHumanError": "auto_limbs",
+    "auto_limbs": "auto_limbs",
+    "propose_limbs": "auto_limbs",
+    "InputError": "errors",
+    "RigwarpError": "errors",
+    "SkeletonError": "errors",
+    "assign_root": "fit",
+    "fit": "fit",
+    "write_gltf": "gltf",
+    "resolve_limb_nodes": "limb_picks",
+    "LIMBS": "limb_tags",
+    "LimbJoints": "limb_tags",
+    "find_limb_joints": "limb_tags",
+    "load_mesh": "mesh_io",
+    "LabelledSkeleton": "pipeline",
+    "RigResult": "pipeline",
+    "extract_labelled": "pipeline",
+    "extract_skeleton": "pipeline",
+    "rig": "pipeline",
+    "rig_to_usd": "pipeline",
+    "retarget_motion": "retarget",
+    "load_skeleton": "skeleton_io",
+    "skin_weights": "skin",
+    "thin_voxels": "thin",
+    "build_skeleton_tree": "tree",
+    "GeometricSkeleton": "types",
+    "JointAnimation": "types",
+    "LogicSkeleton": "types",
+    "Mesh": "types",
+    "Motion": "types",
+    "NodeKind": "types",
+    "Rig": "types",
+    "Segment": "types",
+    "VoxelGrid": "types",
+    "write_inspect_stage": "usdskel",
+    "write_usd": "usdskel",
+    "voxelize_mesh": "voxelize",
+}
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module 'rigwarp' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_WHERE])
+
+
+from typing import TYPE_CHECKING  # noqa: E402
+
+if TYPE_CHECKING:
+    from .auto_limbs import LimbLabelError, LimbProposal, NotHumanError, auto_limbs, propose_limbs
+    from .errors import InputError, RigwarpError, SkeletonError
+    from .fit import assign_root, fit
+    from .gltf import write_gltf
+    from .limb_picks import resolve_limb_nodes
+    from .limb_tags import LIMBS, LimbJoints, find_limb_joints
+    from .mesh_io import load_mesh
+    from .pipeline import LabelledSkeleton, RigResult, extract_labelled, extract_skeleton, rig, rig_to_usd
+    from .retarget import retarget_motion
+    from .skeleton_io import load_skeleton
+    from .skin import skin_weights
+    from .thin import thin_voxels
+    from .tree import build_skeleton_tree
+    from .types import GeometricSkeleton, JointAnimation, LogicSkeleton, Mesh, Motion, NodeKind, Rig, Segment, VoxelGrid
+    from .usdskel import write_inspect_stage, write_usd
+    from .voxelize import voxelize_mesh
 
 __all__ = [
     "LIMBS",
     "GeometricSkeleton",
     "InputError",
     "JointAnimation",
+    "LabelledSkeleton",
     "LimbJoints",
     "LimbLabelError",
     "LimbProposal",
@@ -50,6 +105,7 @@ __all__ = [
     "Mesh",
     "Motion",
     "NodeKind",
+    "NotHumanError",
     "Rig",
     "RigResult",
     "RigwarpError",
@@ -59,6 +115,7 @@ __all__ = [
     "assign_root",
     "auto_limbs",
     "build_skeleton_tree",
+    "extract_labelled",
     "extract_skeleton",
     "find_limb_joints",
     "fit",

@@ -636,7 +636,8 @@ class _Search:
                 confidence[tag] *= _CONTACT_FACTOR
             confidence[tag] = float(np.clip(confidence[tag], 0.0, 1.0))
         terms, _, _ = self.energy_terms(rows[best : best + 1])
-        human = _Search(tree, self.cands, _proportions(None), self.fixed) if self.proportions != _proportions(None) else self
+        # The body-plan energy uses human proportions whatever the skeleton (what is a human does not depend on it).
+        human = _Search(tree, self.cands, _proportions(None), self.fixed)
         human_terms, _, _ = human.energy_terms(rows[best : best + 1])
         body_energy = sum(float(v[0]) for k, v in human_terms.items() if k.startswith(_BODY_PLAN_TERMS))
         return LimbProposal(

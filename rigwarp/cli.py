@@ -1,4 +1,4 @@
-"""The ``rigwarp`` command line: ``inspect``, ``rig`` and ``demo``."""
+"""The rigwarp command line: inspect a mesh's geometric skeleton, rig it with a skeleton file, batches."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import sys
 import traceback
 import warnings
 
+from ._version import __version__
 from .errors import InputError, RigwarpError
 from .limb_args import parse_limbs
 
@@ -285,6 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rigwarp", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show the full traceback of errors")
     parser.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    parser.add_argument("--version", action="version", version=f"rigwarp {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("inspect", help="extract the geometric skeleton and list its end nodes")

@@ -32,7 +32,7 @@ from .memory import resolve_voxel_length
 from .retarget import retarget_motion
 from .skeleton_io import load_skeleton
 from .skin import SKINNING_METHOD, skin_weights
-from .types import JointAnimation, LogicSkeleton, Mesh, Rig
+from .types import GeometricSkeleton, JointAnimation, LogicSkeleton, Mesh, Rig
 from .usdskel import USD_SUFFIXES, write_usd
 from .writing import check_output_path
 
@@ -121,7 +121,9 @@ def extract_labelled(
     proposals: list[LimbProposal] = []
     for attempt, length in enumerate(lengths):
         try:
-            geometric, occupancy = extract_skeleton_device(mesh, voxel_size, length, inside, max_voxels, device, on_stage)
+            geometric, occupancy = extract_skeleton_device(
+                mesh, voxel_size, length, inside, max_voxels, device, on_stage
+            )
         except InputError:
             if attempt == 0:
                 raise
@@ -214,7 +216,13 @@ def _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid
     # Extractions at finer sizes and the labelling, beyond the chosen extraction's own stages.
     stages.timings["label"] = time.perf_counter() - start - sum(geometric.timings.values())
     fitted = stages.run(
-        "fit", fit, logic, geometric, limbs=labelled.limb_nodes, limb_joints=limb_joints, joint_placement=joint_placement
+        "fit",
+        fit,
+        logic,
+        geometric,
+        limbs=labelled.limb_nodes,
+        limb_joints=limb_joints,
+        joint_placement=joint_placement,
     )
     return labelled, fitted
 

@@ -8,6 +8,7 @@ import warp as wp
 import warp.geometry
 from scipy.spatial.transform import Rotation
 
+from benchmarks.characters import default_data_dir
 from rigwarp.auto_limbs import (
     DEFAULT_THRESHOLD,
     NOT_HUMAN_ENERGY,
@@ -22,7 +23,6 @@ from rigwarp.errors import InputError, SkeletonError
 from rigwarp.limb_tags import LIMBS
 from rigwarp.pipeline import extract_skeleton
 from rigwarp.types import Mesh
-from benchmarks.characters import default_data_dir
 from scenes.mannequin import build_mannequin, load_demo_limbs
 
 

@@ -101,3 +101,23 @@ def test_no_kernel_is_defined_inside_rigwarp():
     """Define every @wp.kernel in kernels/, never in a host module."""
     offenders = [p.name for p in PACKAGE.glob("*.py") if "@wp.kernel" in p.read_text(encoding="utf-8")]
     assert not offenders, offenders
+
+
+def test_help_and_version_do_not_import_warp():
+    """Answer `rigwarp --help` and `--version` without importing Warp, scipy or pxr."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from rigwarp.cli import main\n"
+        "for argv in (['--version'], ['--help']):\n"
+        "    try:\n"
+        "        main(argv)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "heavy = [m for m in ('warp', 'scipy', 'pxr', 'trimesh', 'matplotlib') if m in sys.modules]\n"
+        "print('HEAVY', heavy)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "rigwarp " in out and "HEAVY []" in out, out

@@ -93,7 +93,7 @@ def _face_ended_head():
     ijk = np.stack(np.meshgrid(*[np.arange(-10, 11)] * 3, indexing="ij"), -1).reshape(-1, 3) * (radius / 10)
     ball = centre + ijk[np.linalg.norm(ijk, axis=1) <= radius]
     geometric = _with_solid(geometric, [(ball, VOXEL)])
-    return geometric, tips, tuple(centre + (0.0, radius, 0.0))
+    return geometric, tips, tuple(np.add(centre, (0.0, radius, 0.0)))
 
 
 def test_a_point_on_the_crown_picks_the_head_whose_curve_ends_at_the_face():
@@ -147,7 +147,7 @@ def test_a_point_off_the_body_is_refused_with_its_distance():
     with pytest.raises(InputError, match=rf"head=\(0.06, 2.5, 0.0\): the point is {gap:.4g} away from the body \(3"):
         resolve_limb_nodes(geometric, limbs)
     # 2 voxels beyond the surface (a point from a coarser copy of the mesh) is still on the body.
-    limbs["head"] = tuple(np.array(_tip_on_surface(geometric, tips["head"])) + (0.0, 2 * VOXEL, 0.0))
+    limbs["head"] = tuple(np.add(_tip_on_surface(geometric, tips["head"]), (0.0, 2 * VOXEL, 0.0)))
     assert resolve_limb_nodes(geometric, limbs)["head"] == tips["head"]
 
 
