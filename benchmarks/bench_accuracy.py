@@ -1,19 +1,19 @@
 """Joint accuracy of rigwarp on posed characters with known joints (issue 5).
 
-For every posed case of :func:`benchmarks.posing.generate_cases` the geometric skeleton is extracted
+For every posed case of :func:`groundtruth.posing.generate_cases` the geometric skeleton is extracted
 once, then fitted with every configuration: skeleton x joint placement, where the skeleton is
 
-* ``own``: the character's own joints (:func:`benchmarks.posing.character_logic_skeleton`), whose
+* ``own``: the character's own joints (:func:`groundtruth.posing.character_logic_skeleton`), whose
   rig joints correspond 1:1 to the truth;
 * ``mocapbank`` (``bvh/misc/test_mocapbank.bvh``) and ``cmu`` (``bvh/cmu/01_01.bvh``): foreign
-  skeletons, their major joints matched by the tag tables of :data:`benchmarks.posing.BVH_TAG_NAMES`;
+  skeletons, their major joints matched by the tag tables of :data:`groundtruth.posing.BVH_TAG_NAMES`;
 
 and the placement ``arclength`` (the paper) or ``refined`` (:mod:`rigwarp.placement`). Limbs are
 picked at the true extremities (``fit`` takes the end node nearest each; a pick farther than 10 %
 of the model from every end node makes the case "not rigged", reason kept). A third limb mode,
 ``"auto"``, lets ``fit`` label the limbs automatically (a low-confidence stop counts as not rigged).
 
-Errors are distances between fitted and true major joints (:data:`benchmarks.characters.MAJOR_JOINT_TAGS`)
+Errors are distances between fitted and true major joints (:data:`groundtruth.characters.MAJOR_JOINT_TAGS`)
 in percent of the character's standing height. Run::
 
     python -m benchmarks.bench_accuracy            # full set, writes BENCHMARKS.md "accuracy"
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.characters import (
+from groundtruth.characters import (
     LIMB_TAGS,
     MAJOR_JOINT_TAGS,
     default_data_dir,
@@ -39,7 +39,7 @@ from benchmarks.characters import (
     major_joints,
     subtree,
 )
-from benchmarks.posing import (
+from groundtruth.posing import (
     BVH_TAG_NAMES,
     OVERLAP_LIMIT,
     PosedCase,
@@ -368,7 +368,7 @@ def _markdown(results, rejected, accepted_count, seconds, machine, seed) -> str:
     lines = [
         "## Joint accuracy on posed characters (`python -m benchmarks.bench_accuracy`)",
         "",
-        f"Machine: {machine}. {accepted_count} cases (seed {seed}) from `benchmarks/posing.py`: MakeHuman "
+        f"Machine: {machine}. {accepted_count} cases (seed {seed}) from `groundtruth/posing.py`: MakeHuman "
         "(base, female, male targets; CMU rig), Quaternius Superhero Male, CesiumMan, each in the rest pose, "
         "9 hard poses and sampled frames of `cmu/01_01.bvh` and `makehuman/walk1.bvh`, posed by LBS with "
         f"their own weights. {len(rejected)} generated poses were rejected for self-intersection "

@@ -1,11 +1,11 @@
 """Accuracy of the automatic limb labels (:mod:`rigwarp.auto_limbs`) over posed characters.
 
-Cases: the demo mannequin and the ground-truth characters of :mod:`benchmarks.characters`, each in
+Cases: the demo mannequin and the ground-truth characters of :mod:`groundtruth.characters`, each in
 its rest pose and in poses made here with the character's own skin weights (linear blend skinning:
 arms overhead, arms forward, one leg raised with the knee bent, sitting, a walking stride), each of
 those also turned whole (lying on the back, lying on the side, upside down, seeded random rotations)
-and mirrored (x -> -x, true left and right swapped). Where ``benchmarks/posing.py`` exists its accepted
-cases (hard poses and BVH frames of every character, see :func:`benchmarks.posing.generate_cases`) are
+and mirrored (x -> -x, true left and right swapped). Where ``groundtruth/posing.py`` exists its accepted
+cases (hard poses and BVH frames of every character, see :func:`groundtruth.posing.generate_cases`) are
 added as ``posing/...``.
 
 A label is right when its end node lies on the true limb: in the same part of the tree, once the true
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from benchmarks.characters import (
+from groundtruth.characters import (
     MAJOR_JOINT_NAMES,
     Character,
     default_data_dir,
@@ -40,6 +40,7 @@ from benchmarks.characters import (
     major_joints,
     subtree,
 )
+from groundtruth.judging import end_body_parts
 from rigwarp.auto_limbs import DEFAULT_THRESHOLD, LimbProposal, propose_limbs
 from rigwarp.limb_tags import LIMBS
 from rigwarp.types import Mesh
@@ -65,12 +66,12 @@ class PosedCase:
         name: ``character/pose/turn[/mirrored]``.
         mesh: The posed mesh, mesh units.
         extremities [mesh units]: True extremity point, shape (3,), per limb tag.
-        joints [mesh units]: True major joint positions (tags of :data:`benchmarks.characters.MAJOR_JOINT_TAGS`)
+        joints [mesh units]: True major joint positions (tags of :data:`groundtruth.characters.MAJOR_JOINT_TAGS`)
             where known, else empty.
         geometric: Its geometric skeleton where already extracted (the posing module's cases), else None.
         character: The rigged character whose skin weights posed ``mesh`` vertex for vertex (the posing
             module's cases), else None; with it labels are judged by body part (:func:`end_body_parts`).
-        source: The :class:`benchmarks.posing.PosedCase` it came from, else None.
+        source: The :class:`groundtruth.posing.PosedCase` it came from, else None.
     """
 
     name: str
@@ -230,7 +231,7 @@ def build_cases(data_dir: Path | None = None, *, quick: bool = False, posing: bo
     """Every posed case: characters (where the data is present) x poses x turns, plus mirrored copies.
 
     Args:
-        data_dir: The shared data folder (``None``: :func:`benchmarks.characters.default_data_dir`).
+        data_dir: The shared data folder (``None``: :func:`groundtruth.characters.default_data_dir`).
         quick: Only the rest pose and two turns of each character (for tests).
         posing: Add the accepted cases of :func:`posing_cases` (not with ``quick``).
     """
@@ -262,9 +263,9 @@ def build_cases(data_dir: Path | None = None, *, quick: bool = False, posing: bo
 
 
 def posing_cases(data_dir: Path | None = None) -> list[PosedCase]:
-    """The accepted cases of :func:`benchmarks.posing.generate_cases` (hard poses, BVH frames), where present."""
+    """The accepted cases of :func:`groundtruth.posing.generate_cases` (hard poses, BVH frames), where present."""
     try:
-        from benchmarks import posing
+        from groundtruth import posing
     except ImportError:
         return []
     try:
@@ -330,33 +331,6 @@ def limb_regions(geometric, truth: dict[str, int]) -> dict[str, np.ndarray]:
             region = labels == labels[truth[tag]]
             region[cut] = False
         out[tag] = region
-    return out
-
-
-def end_body_parts(character, mesh: Mesh, geometric, *, neighbours: int = 5) -> dict[int, str | None]:
-    """The limb (tag) whose body part holds each end node, from the character's own skin weights.
-
-    A posed vertex belongs to a limb's part when its heaviest joint lies at or below the limb's
-    owner joint (the head joint; the wrist; the ankle). An end node takes the part most of its
-    ``neighbours`` nearest posed vertices belong to (``None``: the trunk, a neck, an arm above the
-    wrist). This is what a user means by "the head": any end inside the head, the face included.
-    """
-    from scipy.spatial import cKDTree
-
-    owners = limb_owner_joints(character)
-    part_of_joint = np.full(character.joint_count, -1)
-    for i, tag in enumerate(LIMBS):
-        part_of_joint[subtree(character.parents, owners[tag])] = i
-    rows = np.arange(len(character.skin_indices))
-    dominant = character.skin_indices[rows, np.argmax(character.skin_weights, axis=1)]
-    vertex_part = part_of_joint[dominant]
-    ends = geometric.end_nodes
-    _, nearest = cKDTree(mesh.vertices).query(geometric.positions[ends], k=neighbours)
-    out: dict[int, str | None] = {}
-    for e, near in zip(ends, np.atleast_2d(nearest), strict=True):
-        votes = np.bincount(vertex_part[near] + 1, minlength=len(LIMBS) + 1)
-        best = int(np.argmax(votes))
-        out[int(e)] = LIMBS[best - 1] if best > 0 and votes[best] * 2 > len(near) else None
     return out
 
 
@@ -604,7 +578,7 @@ def main(argv: list[str] | None = None) -> int:
         "## Automatic limb labels (`python -m benchmarks.bench_auto_limbs`)",
         f"Machine: {machine_description('cpu')}. Threshold {args.threshold}. Logic skeleton: the demo BVH "
         "(its chain proportions steer the lengths).",
-        "### Posed cases of the accuracy benchmark (`benchmarks.posing.generate_cases`)",
+        "### Posed cases of the accuracy benchmark (`groundtruth.posing.generate_cases`)",
         "A label is right when its end node lies in the limb's body part: most of the 5 posed vertices "
         "nearest it are skinned to the head joint (face included), the wrist and below, or the ankle and "
         "below (the character's own weights).",

@@ -33,7 +33,7 @@ TRIMESH_VOXEL_LIMIT = 40_000_000  # trimesh's fill works on dense bool grids: sk
 
 def shared_meshes(data_dir: Path):
     """(label, Mesh) of every character body and mesh in the shared data."""
-    from benchmarks.characters import load_cesiumman, load_makehuman, load_quaternius
+    from groundtruth.characters import load_cesiumman, load_makehuman, load_quaternius
 
     out = []
     for loader in (load_makehuman, load_quaternius, load_cesiumman):

@@ -210,7 +210,7 @@ def measure(
 
     # Skin weights on the MakeHuman body with a rigwarp rig of its own skeleton.
     try:
-        from benchmarks.characters import extremities, load_makehuman
+        from groundtruth.characters import extremities, load_makehuman
         from rigwarp.fit import fit
         from rigwarp.pipeline import extract_skeleton
         from rigwarp.types import LogicSkeleton

@@ -60,7 +60,7 @@ def _init_warp():
 
 def _loaders(data: Path):
     """(name, callable returning a Mesh) for every shared mesh present; characters use their body loaders."""
-    from benchmarks.characters import load_cesiumman, load_makehuman, load_quaternius
+    from groundtruth.characters import load_cesiumman, load_makehuman, load_quaternius
     from rigwarp.mesh_io import load_mesh
 
     character_loaders = {"makehuman": load_makehuman, "quaternius": load_quaternius, "cesiumman": load_cesiumman}
@@ -250,7 +250,7 @@ def scaling_point(kind: str, data: Path, value: float) -> dict:
         mesh = subdivided(load_mesh(data / "meshes/armadillo_odedstein.obj"), int(value))  # 4x per level
         size = 0.0065
     else:
-        from benchmarks.characters import load_makehuman
+        from groundtruth.characters import load_makehuman
 
         mesh = load_makehuman(data).mesh
         size = value

@@ -14,7 +14,7 @@ ankle, else half the leaf's parent bone beyond it. End sites come after the char
 joint ``j < J`` of every rig here is the character's joint ``j`` and weights compare directly.
 
 Motion. ``MOTION_FRAMES`` frames evenly spread over CMU 01_01 (``../shared/data/bvh/cmu``). The
-world rotation of each of the 17 major joints (:data:`benchmarks.characters.MAJOR_JOINT_TAGS`) and
+world rotation of each of the 17 major joints (:data:`groundtruth.characters.MAJOR_JOINT_TAGS`) and
 the toes is copied onto the character's joint of the same tag, after a rest correction: the shortest
 arc that turns the character's bone (joint -> next tagged joint) onto the CMU rest bone, so a T-pose
 source moves an A-pose body as it moves itself (``D = S(t) C^T``). Joints without a tag (clavicles,
@@ -68,7 +68,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp
 
-from benchmarks.characters import (
+from groundtruth.characters import (
     Character,
     default_data_dir,
     extremities,

@@ -1,13 +1,15 @@
-"""Quick subset of the accuracy benchmark (benchmarks/posing.py, benchmarks/bench_accuracy.py) on the shared data."""
+"""Quick subset of the accuracy benchmark (groundtruth/posing.py, benchmarks/bench_accuracy.py) on the shared data."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from benchmarks import posing
 from benchmarks.bench_accuracy import run_benchmark
-from benchmarks.characters import major_joints
+from groundtruth import posing
+from groundtruth.characters import major_joints
+from groundtruth.judging import outside_solid
+from rigwarp.types import VoxelGrid
 
 # Mean major-joint error bound [% of height]. Measured on these cases (own skeleton, limbs in their
 # body part): 1.75 to 2.19 % per case with either placement; 5 % leaves room for extraction changes while
@@ -77,3 +79,49 @@ def test_quick_cases_rig_within_bound(quick_cases):
         assert r.rigged, f"{r.case} {r.placement}: {r.reason}"
         assert len(r.errors) == 17
         assert r.mean_error < MEAN_ERROR_BOUND, f"{r.case} {r.placement}: mean error {r.mean_error:.2f}%"
+
+
+@pytest.mark.parametrize("label", list(posing.ALL_BVH_FILES))
+def test_every_bvh_retargets_keeping_bone_lengths(shared_data, label):
+    """Each motion file's naming is known, and a retargeted frame keeps every bone length of the character."""
+    motions = posing.sample_bvh_frames(3, files={label: posing.ALL_BVH_FILES[label][:2] + (1,)}, data_dir=shared_data)
+    logic, up, frames = motions[label]
+    character = posing.CHARACTER_LOADERS["cesiumman"](shared_data)
+    rotations = posing.bvh_pose(character, logic, frames[0], up_axis=up)
+    assert not np.allclose(rotations, np.eye(3))  # the frame moves something
+    _, joints = posing.pose_character(character, rotations)
+    rest = character.joint_positions
+    child = np.flatnonzero(character.parents >= 0)
+    np.testing.assert_allclose(
+        np.linalg.norm(joints[child] - joints[character.parents[child]], axis=1),
+        np.linalg.norm(rest[child] - rest[character.parents[child]], axis=1),
+        rtol=1e-9,
+        atol=1e-12,
+    )
+
+
+def test_frame_sampling_is_seeded_per_file(shared_data):
+    """The same seed draws the same frames; another seed others; dropping a file leaves the others alone."""
+    a = posing.sample_bvh_frames(1, data_dir=shared_data)
+    b = posing.sample_bvh_frames(1, data_dir=shared_data)
+    c = posing.sample_bvh_frames(2, data_dir=shared_data)
+    assert {k: v[2] for k, v in a.items()} == {k: v[2] for k, v in b.items()}
+    assert a["01_01"][2] != c["01_01"][2]
+    assert a["tpose"][2] == [0]  # one frame only
+
+
+def test_pose_class():
+    """Self-contact beats the pose's own class; otherwise rest / hard / mocap by the pose name."""
+    assert posing.pose_class("rest", 0.0) == "rest"
+    assert posing.pose_class("sitting", 0.0) == "hard"
+    assert posing.pose_class("01_01-f12", 0.01) == "mocap"
+    assert posing.pose_class("rest", posing.OVERLAP_LIMIT + 0.01) == "self-contact"
+
+
+def test_outside_solid_allows_one_voxel():
+    """A point in or beside an occupied voxel is inside; two voxels away or off the grid is outside."""
+    occupancy = np.zeros((6, 6, 6), dtype=np.uint8)
+    occupancy[2, 2, 2] = 1
+    grid = VoxelGrid(occupancy, np.zeros(3), 1.0)
+    points = np.array([[2.5, 2.5, 2.5], [3.5, 3.5, 3.5], [4.5, 2.5, 2.5], [-1.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(outside_solid(grid, points), [False, False, True, True])

@@ -213,7 +213,7 @@ def test_proposal_is_deterministic(mannequin_skeleton):
 
 
 def _posed(shared_data, character: str, pose: str):
-    from benchmarks.posing import generate_cases
+    from groundtruth.posing import generate_cases
 
     accepted, rejected = generate_cases([character], poses=[pose], bvh_frames={}, data_dir=shared_data)
     return (accepted + rejected)[0]

@@ -1,11 +1,11 @@
-"""Ground-truth character loaders (benchmarks/characters.py) on the shared third-party data."""
+"""Ground-truth character loaders (groundtruth/characters.py) on the shared third-party data."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from benchmarks import characters as ch
+from groundtruth import characters as ch
 from rigwarp.mesh_io import boundary_edge_count
 
 # Expected values from ../shared/data/MANIFEST.md: (loader, kwargs, joint count, height [mesh units] or None).
@@ -236,3 +236,44 @@ def _descends(parents: np.ndarray, joint: int, ancestor: int) -> bool:
             return True
         joint = int(parents[joint])
     return False
+
+
+@pytest.fixture(params=list(ch.ALL_CHARACTERS))
+def shipped(request, shared_data):
+    """(label, character) for every rigged human of the shared data, as it ships."""
+    return request.param, ch.ALL_CHARACTERS[request.param](shared_data)
+
+
+def test_every_shipped_character_loads_with_its_truth(shipped):
+    """Every character: weighted joints inside the rest bbox, weights normalised, all major tags, limb tips."""
+    label, character = shipped
+    assert character.height > 0
+    lo, hi = character.mesh.bounds
+    weighted = np.unique(character.skin_indices[character.skin_weights > 0])
+    margin = 0.02 * character.height  # a joint sits inside its limb; leaf/root helpers carry no weight
+    points = character.joint_positions[weighted]
+    assert ((points > lo - margin) & (points < hi + margin)).all(), label
+    np.testing.assert_allclose(character.skin_weights.sum(axis=1), 1.0, atol=1e-9)
+    assert (character.parents < np.arange(character.joint_count)).all()
+    major = ch.major_joints(character)
+    assert set(major) == set(ch.MAJOR_JOINT_TAGS) and len(set(major.values())) == len(major)
+    relative = {t: (character.joint_positions[j][1] - lo[1]) / character.height for t, j in major.items()}
+    assert relative["head"] > relative["chest"] > relative["hips"] > relative["left_knee"] > relative["left_ankle"]
+    assert character.joint_positions[major["left_wrist"]][0] > character.joint_positions[major["right_wrist"]][0]
+    owners = ch.limb_owner_joints(character)
+    assert set(owners) == set(ch.LIMB_TAGS)
+    tips = ch.extremities(character)
+    assert tips["head"][1] > character.joint_positions[major["head"]][1]
+    assert tips["left_hand"][0] > character.joint_positions[major["left_wrist"]][0]
+    assert tips["left_foot"][1] < relative["left_knee"] * character.height + lo[1]
+
+
+def test_makehuman_target_combinations_change_the_body(shared_data):
+    """A universal weight target changes the body but not the height; the height target at 0.5 makes it taller."""
+    male = ch.ALL_CHARACTERS["makehuman-male"](shared_data)
+    heavy = ch.ALL_CHARACTERS["makehuman-male-heavy"](shared_data)
+    assert np.abs(heavy.mesh.vertices - male.mesh.vertices).max() > 0.1
+    assert heavy.height == pytest.approx(male.height, rel=0.02)
+    asian = ch.ALL_CHARACTERS["makehuman-asian-male"](shared_data)
+    tall = ch.ALL_CHARACTERS["makehuman-tall"](shared_data)
+    assert tall.height > 1.1 * asian.height

@@ -261,7 +261,7 @@ def test_khronos_validator_reports_no_errors(validator, demo, demo_glb, tmp_path
 @pytest.mark.parametrize("name", ["cesiumman", "makehuman"])
 def test_shared_characters_pass_the_validator(validator, shared_data, tmp_path, name):
     """Rig a shared character with the CMU motion (every 16th frame), write GLB and validate it clean."""
-    from benchmarks import characters as ch
+    from groundtruth import characters as ch
 
     character = {"cesiumman": ch.load_cesiumman, "makehuman": ch.load_makehuman}[name](shared_data)
     limbs = {tag: tuple(float(c) for c in p) for tag, p in ch.extremities(character).items()}

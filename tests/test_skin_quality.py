@@ -18,7 +18,7 @@ from benchmarks.bench_skin import (
     evaluate,
     skinning_from_rotations,
 )
-from benchmarks.characters import load_cesiumman
+from groundtruth.characters import load_cesiumman
 from rigwarp.skeleton_io import load_skeleton, world_transforms
 
 FRAME_COUNT = 2

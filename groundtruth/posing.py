@@ -1,4 +1,4 @@
-"""Posed test cases with known joints: the rigged characters of :mod:`benchmarks.characters` posed by
+"""Posed test cases with known joints: the rigged characters of :mod:`groundtruth.characters` posed by
 linear blend skinning (LBS) with their own weights.
 
 A pose is a world *delta* rotation per joint, ``R[j]`` (3, 3), relative to the character's rest
@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from benchmarks.characters import (
+from groundtruth.characters import (
     LIMB_TAGS,
     MAJOR_JOINT_NAMES,
     Character,
@@ -64,19 +64,24 @@ from rigwarp.transforms import align_directions
 from rigwarp.types import GeometricSkeleton, LogicSkeleton, Mesh
 
 __all__ = [
+    "ALL_BVH_FILES",
     "BVH_FILES",
     "BVH_TAG_NAMES",
     "CHARACTER_LOADERS",
     "HARD_POSES",
     "OVERLAP_LIMIT",
+    "POSE_CLASSES",
     "PoseSpec",
     "PosedCase",
     "bvh_pose",
     "character_logic_skeleton",
     "generate_cases",
+    "generate_character_cases",
     "hard_pose",
     "overlap_ratio",
     "pose_character",
+    "pose_class",
+    "sample_bvh_frames",
     "signed_volume",
 ]
 
@@ -94,6 +99,21 @@ CHARACTER_LOADERS: dict[str, Callable[[Path | None], Character]] = {
 
 BVH_FILES = {"01_01": ("bvh/cmu/01_01.bvh", "Y", 10), "walk1": ("bvh/makehuman/walk1.bvh", "Z", 5)}
 """Motion files posing the characters: label -> (path under the data folder, up axis, frames taken)."""
+
+ALL_BVH_FILES = {
+    "01_01": ("bvh/cmu/01_01.bvh", "Y", 3),
+    "walk1": ("bvh/makehuman/walk1.bvh", "Z", 2),
+    "tpose": ("bvh/makehuman/tpose.bvh", "Z", 1),
+    "mocapbank": ("bvh/misc/test_mocapbank.bvh", "Y", 3),
+    "131_01": ("bvh/cmu2/cmu_131_01_scaled.bvh", "Y", 3),
+    "60_10_salsa": ("bvh/cmu2/cmu_60_10_salsa_scaled.bvh", "Y", 3),
+}
+"""Every motion file of ``../shared/data/bvh`` with the frames the broad benchmark samples from each
+(``tpose`` has one frame)."""
+
+POSE_CLASSES = ("rest", "hard", "mocap", "self-contact")
+"""Pose classes of the broad benchmark: a case whose overlap exceeds :data:`OVERLAP_LIMIT` is
+``self-contact`` whatever its pose, otherwise its pose's class."""
 
 BVH_TAG_NAMES = {
     "cmu": MAJOR_JOINT_NAMES["cmu"],  # the CMU names, as MakeHuman's CMU rig uses them
@@ -135,8 +155,47 @@ BVH_TAG_NAMES = {
             )
         },
     },
+    "daz": {
+        "hips": "hip",
+        "spine": "abdomen",
+        "chest": "chest",
+        "neck": "neck",
+        "head": "head",
+        **{
+            f"{s}_{p}": f"{S}{n}"
+            for s, S in (("left", "l"), ("right", "r"))
+            for p, n in (
+                ("shoulder", "Shldr"),
+                ("elbow", "ForeArm"),
+                ("wrist", "Hand"),
+                ("upper_leg", "Thigh"),
+                ("knee", "Shin"),
+                ("ankle", "Foot"),
+            )
+        },
+    },
+    "mhdefault": {
+        "hips": "root",
+        "spine": "spine04",
+        "chest": "spine02",
+        "neck": "neck01",
+        "head": "head",
+        **{
+            f"{s}_{p}": f"{n}.{S}"
+            for s, S in (("left", "L"), ("right", "R"))
+            for p, n in (
+                ("shoulder", "upperarm01"),
+                ("elbow", "lowerarm01"),
+                ("wrist", "wrist"),
+                ("upper_leg", "upperleg01"),
+                ("knee", "lowerleg01"),
+                ("ankle", "foot"),
+            )
+        },
+    },
 }
-"""Major-joint tag -> joint name in each motion file's naming (CMU, the mocapbank file, MakeHuman MHX)."""
+"""Major-joint tag -> joint name in each motion file's naming (CMU, the mocapbank file and CMU 131_01,
+MakeHuman MHX, the DAZ-style CMU 60_10 salsa, the MakeHuman default skeleton of ``tpose.bvh``)."""
 
 # The CMU rig of MakeHuman spells two CMU joints differently.
 _CMU_ALIASES = {"LeftHandFinger1": "LFingers", "RightHandFinger1": "RFingers"}
@@ -254,7 +313,7 @@ class PosedCase:
         mesh: The posed body mesh [mesh units] (the character's faces).
         joint_positions [mesh units]: True posed world position of every character joint, shape (J, 3).
         rotations: World delta rotation of every joint, shape (J, 3, 3).
-        extremities [mesh units]: The five limb tips of :func:`benchmarks.characters.extremities`,
+        extremities [mesh units]: The five limb tips of :func:`groundtruth.characters.extremities`,
             moved with the mesh: tag -> point (3,).
         overlap: Overlapping share of the volume beyond the rest pose's (see :func:`overlap_ratio`),
             ``nan`` until measured.
@@ -508,7 +567,7 @@ def generate_cases(
         bvh_frames: Frames to sample per :data:`BVH_FILES` label (default: the table's counts; 0 or a
             missing label skips a file).
         seed: Seed of the frame sampling.
-        data_dir: The shared data folder (default :func:`benchmarks.characters.default_data_dir`).
+        data_dir: The shared data folder (default :func:`groundtruth.characters.default_data_dir`).
         check_overlap: Measure each case's self-intersection (this extracts its geometric skeleton,
             kept in the case) and reject those above ``overlap_limit``.
         overlap_limit: Largest accepted :func:`overlap_ratio`.
@@ -578,7 +637,7 @@ def character_logic_skeleton(character: Character) -> LogicSkeleton:
 
     Joints keep the character's names, order and parents (so rig joint ``j`` is character joint
     ``j``); rest transforms translate by the rest offsets (identity rotations). Each limb gets an
-    End Site ``<joint>_end`` at its true tip (:func:`benchmarks.characters.extremities`), below the
+    End Site ``<joint>_end`` at its true tip (:func:`groundtruth.characters.extremities`), below the
     joint nearest that tip in its limb (the head, middle finger, toe joint), so the chain ends where
     the mesh's end node is rather than a hand or a head short of it.
     """
@@ -601,3 +660,76 @@ def character_logic_skeleton(character: Character) -> LogicSkeleton:
     is_end = np.zeros(len(names), dtype=bool)
     is_end[character.joint_count :] = True
     return LogicSkeleton(names, parents, local, is_end, None, source=f"{character.name} (own rig)")
+
+
+def pose_class(pose: str, overlap: float, *, overlap_limit: float = OVERLAP_LIMIT) -> str:
+    """The :data:`POSE_CLASSES` entry of a case: ``self-contact`` above the overlap limit, else by its pose."""
+    if overlap > overlap_limit:
+        return "self-contact"
+    if pose == "rest":
+        return "rest"
+    return "hard" if pose in {spec.name for spec in HARD_POSES} else "mocap"
+
+
+def sample_bvh_frames(
+    seed: int,
+    *,
+    files: dict[str, tuple[str, str, int]] | None = None,
+    data_dir: str | os.PathLike | None = None,
+) -> dict[str, tuple[LogicSkeleton, str, list[int]]]:
+    """Frames drawn from each motion file: label -> (its skeleton, up axis, sorted frames).
+
+    Each file draws from its own generator seeded by ``(seed, its position in files)`` so adding a
+    file or a character leaves the others' frames alone. Long takes skip their first second (often
+    a calibration T-pose); frames are drawn without replacement.
+    """
+    data = Path(data_dir) if data_dir is not None else default_data_dir()
+    out = {}
+    for index, (label, (rel, up, count)) in enumerate((files or ALL_BVH_FILES).items()):
+        if count <= 0:
+            continue
+        logic = read_bvh(data / rel)
+        frame_count = logic.motion.frame_count
+        first = round(1.0 / logic.motion.frame_time)
+        first = first if frame_count > first + 4 * count else 0
+        rng = np.random.default_rng([seed, index])
+        frames = np.sort(rng.choice(np.arange(first, frame_count), size=min(count, frame_count - first), replace=False))
+        out[label] = (logic, up, [int(f) for f in frames])
+    return out
+
+
+def generate_character_cases(
+    character: Character,
+    motions: dict[str, tuple[LogicSkeleton, str, list[int]]],
+    *,
+    poses: Sequence[str] | None = None,
+    label: str | None = None,
+) -> list[PosedCase]:
+    """One character in the rest pose, the hard poses and the given motion frames, none rejected.
+
+    Args:
+        character: The rest character.
+        motions: From :func:`sample_bvh_frames`.
+        poses: Which of ``"rest"`` and the :data:`HARD_POSES` names (default: all).
+        label: Character label used in case names (default :func:`character_label`).
+
+    Returns:
+        The cases in order (overlap not measured: the caller extracts each mesh and calls
+        :func:`overlap_ratio` and :func:`pose_class`).
+    """
+    specs = {spec.name: spec for spec in HARD_POSES}
+    pose_names = ["rest", *specs] if poses is None else list(poses)
+    cases = []
+    for pose in pose_names:
+        if pose == "rest":
+            cases.append(_make_case(character, "rest", np.tile(np.eye(3), (character.joint_count, 1, 1)), None))
+        else:
+            rotations, body = hard_pose(character, specs[pose])
+            cases.append(_make_case(character, pose, rotations, body))
+    for motion_label, (logic, up, frames) in motions.items():
+        for f in frames:
+            cases.append(_make_case(character, f"{motion_label}-f{f}", bvh_pose(character, logic, f, up_axis=up), None))
+    if label is not None:
+        for case in cases:
+            case.name = f"{label}/{case.pose}"
+    return cases

@@ -20,6 +20,7 @@ import json
 import os
 import struct
 from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,11 @@ from rigwarp.mesh_io import as_mesh
 from rigwarp.types import Mesh
 
 __all__ = [
+    "ALL_CHARACTERS",
     "LIMB_TAGS",
+    "MAKEHUMAN_TARGETS",
+    "MESH2MOTION",
+    "QUATERNIUS_MORE",
     "MAJOR_JOINT_NAMES",
     "MAJOR_JOINT_TAGS",
     "Character",
@@ -38,13 +43,25 @@ __all__ = [
     "limb_owner_joints",
     "load_cesiumman",
     "load_makehuman",
+    "load_mesh2motion",
     "load_quaternius",
+    "load_quaternius_more",
     "major_joints",
     "subtree",
 ]
 
-MAKEHUMAN_TARGETS = ("caucasian-female-young", "caucasian-male-young")
-"""MakeHuman macro targets that :func:`load_makehuman` can apply."""
+MAKEHUMAN_TARGETS = (
+    "caucasian-female-young",
+    "caucasian-male-young",
+    "african-female-young",
+    "asian-male-young",
+    "caucasian-male-old",
+    "caucasian-female-child",
+    "universal-male-young-maxmuscle-maxweight",
+    "universal-female-young-minmuscle-minweight",
+    "height-male-young-averagemuscle-averageweight-maxheight",
+)
+"""MakeHuman macro targets (``characters/makehuman/targets/``) that :func:`load_makehuman` can apply."""
 
 MAJOR_JOINT_TAGS = (
     "hips",
@@ -126,7 +143,13 @@ def default_data_dir() -> Path:
 # --------------------------------------------------------------------------------------------------
 
 
-def load_makehuman(data_dir: str | os.PathLike | None = None, *, target: str | None = None) -> Character:
+def load_makehuman(
+    data_dir: str | os.PathLike | None = None,
+    *,
+    target: str | None = None,
+    targets: Sequence[tuple[str, float]] | None = None,
+    name: str | None = None,
+) -> Character:
     """Load the MakeHuman base mesh (group ``body``) with the 31-bone CMU rig of MPFB2.
 
     The OBJ is parsed directly: vertex indexing is the file's own (welded, shared by every group);
@@ -138,6 +161,9 @@ def load_makehuman(data_dir: str | os.PathLike | None = None, *, target: str | N
         data_dir: The shared data folder; ``None`` uses :func:`default_data_dir`.
         target: ``None`` for the base mesh, or one of :data:`MAKEHUMAN_TARGETS`, applied at weight 1
             to every vertex (joint cubes included) before the joints are computed.
+        targets: Several targets as ``(name, weight)``, summed in order on top of ``target`` (an
+            ethnic/age target with a ``universal-*`` weight/muscle target, the height target at 0.5).
+        name: The character's name (default ``makehuman-<target>`` or ``makehuman``).
 
     Returns:
         The character in decimetres, A pose, facing +Z.
@@ -147,15 +173,19 @@ def load_makehuman(data_dir: str | os.PathLike | None = None, *, target: str | N
         ValueError: If ``target`` is unknown.
     """
     folder = _character_dir(data_dir) / "makehuman"
-    if target is not None and target not in MAKEHUMAN_TARGETS:
-        raise ValueError(f"unknown MakeHuman target {target!r}; use one of {', '.join(MAKEHUMAN_TARGETS)}")
+    applied = ([] if target is None else [(target, 1.0)]) + list(targets or [])
+    for t, _ in applied:
+        if t not in MAKEHUMAN_TARGETS:
+            raise ValueError(f"unknown MakeHuman target {t!r}; use one of {', '.join(MAKEHUMAN_TARGETS)}")
     obj_path = _require(folder / "base.obj")
     rig_path = _require(folder / "rigs" / "rig.cmu_mb.json")
     weights_path = _require(folder / "rigs" / "weights.cmu_mb.json")
     vertices, groups = _read_obj_groups(obj_path)
-    if target is not None:
-        offsets = np.loadtxt(_require(folder / "targets" / f"{target}.target"), comments="#", ndmin=2)
-        vertices[offsets[:, 0].astype(np.int64)] += offsets[:, 1:4]
+    for t, weight in applied:
+        offsets = np.loadtxt(_require(folder / "targets" / f"{t}.target"), comments="#", ndmin=2)
+        vertices[offsets[:, 0].astype(np.int64)] += weight * offsets[:, 1:4]
+    if name is None:
+        name = "makehuman" if target is None else f"makehuman-{target}"
 
     body_faces = groups["body"]
     body_vertex_count = int(body_faces.max()) + 1
@@ -164,7 +194,7 @@ def load_makehuman(data_dir: str | os.PathLike | None = None, *, target: str | N
     mesh = as_mesh(
         vertices[:body_vertex_count],
         body_faces,
-        name="makehuman" if target is None else target,
+        name=name,
         meters_per_unit=0.1,
         source=obj_path,
     )
@@ -196,7 +226,7 @@ def load_makehuman(data_dir: str | os.PathLike | None = None, *, target: str | N
         body_vertex_count,
     )
     return Character(
-        name="makehuman" if target is None else f"makehuman-{target}",
+        name=name,
         mesh=mesh,
         joint_names=joint_names,
         parents=parents,
@@ -253,10 +283,12 @@ def _parents_first(rig: dict) -> list[str]:
 # --------------------------------------------------------------------------------------------------
 
 
-def load_quaternius(data_dir: str | os.PathLike | None = None) -> Character:
+def load_quaternius(data_dir: str | os.PathLike | None = None, *, as_shipped: bool = False) -> Character:
     """Load Quaternius' "Superhero Male" (65-joint UE-style rig, T pose, metres).
 
     ``mesh`` is the body primitive only (12,566 triangles); ``full_mesh`` adds the eyes and eyebrows.
+    With ``as_shipped`` ``mesh`` is every skinned primitive merged (body, eyes and eyebrows, all on the
+    one skin: 14,318 triangles) as a user loading the file gets it, named ``superhero``.
     The skin's rest pose is its bind pose (every joint's world transform times its inverse bind
     matrix is the identity), so the vertices are used as stored.
 
@@ -264,7 +296,86 @@ def load_quaternius(data_dir: str | os.PathLike | None = None) -> Character:
         FileNotFoundError: If the glTF or its ``.bin`` is absent.
     """
     path = _require(_character_dir(data_dir) / "quaternius" / "Superhero_Male_FullBody.gltf")
+    if as_shipped:
+        return _load_gltf_character(path, name="superhero", body_mesh=None, skinned_parts=True)
     return _load_gltf_character(path, name="quaternius", body_mesh="Sphere.005_Retopology.004")
+
+
+QUATERNIUS_MORE = {
+    "ual2-mannequin-f": "quaternius_UAL2_Mannequin_F.glb",
+    "spacesuit": "quaternius_UMM_Spacesuit.gltf",
+    "witch": "quaternius_UMW_Witch.gltf",
+    "zombie-chubby": "quaternius_Zombie_Chubby.gltf",
+}
+"""Characters of ``characters/quaternius/more/``: label -> file."""
+
+MESH2MOTION = {
+    "m2m-mannequin-male": "m2m_quaternius_mannequin_male.glb",
+    "m2m-kenney-zombie": "m2m_kenney_zombie.glb",
+}
+"""Characters of ``characters/mesh2motion/``: label -> file."""
+
+# The modular packs' IK rig: feet and knee pole targets hang off the root, not the legs.
+_MODULAR_FEET = {"Foot.L": "LowerLeg.L", "Foot.R": "LowerLeg.R"}
+_MODULAR_POLES = ("PT.L", "PT.R", "PoleTarget.L", "PoleTarget.R")
+
+
+def load_quaternius_more(label: str, data_dir: str | os.PathLike | None = None) -> Character:
+    """Load one character of ``characters/quaternius/more/`` as it ships (T pose, Y up, metres).
+
+    ``mesh`` merges every primitive skinned to the file's one skin, as a user loading the file gets
+    it: the UAL2 mannequin's two primitives; the Spacesuit's body, feet, head (helmet) and legs
+    meshes; the Witch's body, feet, head (with the hat and hair) and legs meshes; the zombie's body,
+    face and tongue. These files hold no unskinned props. The modular packs (Spacesuit, Witch,
+    zombie) store an animation frame in their nodes: the bind pose comes from the inverse bind
+    matrices. Their feet are IK joints under the root: they are moved under the shins (where a
+    forward-kinematics skeleton has them) and the weightless knee pole targets are dropped. The
+    zombie has no wrist joint (its fingers hang off the forearm): a joint ``Wrist.L``/``Wrist.R`` is
+    added under the forearm at the mean of the finger roots (thumb excluded), carrying the fingers
+    and no weight of its own.
+
+    Args:
+        label: A key of :data:`QUATERNIUS_MORE`.
+        data_dir: The shared data folder.
+
+    Raises:
+        FileNotFoundError: If the file is absent.
+        ValueError: If ``label`` is unknown.
+    """
+    if label not in QUATERNIUS_MORE:
+        raise ValueError(f"unknown character {label!r}; use one of {', '.join(QUATERNIUS_MORE)}")
+    path = _require(_character_dir(data_dir) / "quaternius" / "more" / QUATERNIUS_MORE[label])
+    character = _load_gltf_character(path, name=label, body_mesh=None, skinned_parts=True)
+    if label == "ual2-mannequin-f":
+        return character
+    character = _restructured(character, reparent=_MODULAR_FEET, drop=_MODULAR_POLES)
+    if label == "zombie-chubby":
+        for s in ("L", "R"):
+            roots = [f"{f}1.{s}" for f in ("Index", "Middle", "Pinky")]
+            position = np.mean([character.joint_positions[character.index(r)] for r in roots], axis=0)
+            character = _restructured(
+                character, add=(f"Wrist.{s}", f"LowerArm.{s}", position), reparent=dict.fromkeys(
+                    [f"{f}1.{s}" for f in ("Index", "Middle", "Pinky", "Thumb")], f"Wrist.{s}"
+                )
+            )
+    return character
+
+
+def load_mesh2motion(label: str, data_dir: str | os.PathLike | None = None) -> Character:
+    """Load one character of ``characters/mesh2motion/`` as it ships (one skinned mesh each, T pose, metres).
+
+    Args:
+        label: A key of :data:`MESH2MOTION`.
+        data_dir: The shared data folder.
+
+    Raises:
+        FileNotFoundError: If the file is absent.
+        ValueError: If ``label`` is unknown.
+    """
+    if label not in MESH2MOTION:
+        raise ValueError(f"unknown character {label!r}; use one of {', '.join(MESH2MOTION)}")
+    path = _require(_character_dir(data_dir) / "mesh2motion" / MESH2MOTION[label])
+    return _load_gltf_character(path, name=label, body_mesh=None, skinned_parts=True)
 
 
 def load_cesiumman(data_dir: str | os.PathLike | None = None) -> Character:
@@ -291,12 +402,19 @@ _GLTF_COMPONENT_TYPES = {
 _GLTF_COMPONENT_COUNTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
 
-def _load_gltf_character(path: Path, *, name: str, body_mesh: str | None) -> Character:
+def _load_gltf_character(
+    path: Path, *, name: str, body_mesh: str | None, skinned_parts: bool = False, reparent: dict | None = None
+) -> Character:
     """Body mesh, skin joints and weights of a glTF file with one skin, placed in the world rest pose.
 
     A skinned vertex is placed by ``sum_j w_j * world_j @ inverse_bind_j @ v``; in the rest pose every
     ``world_j @ inverse_bind_j`` is the same matrix (checked), which places the whole mesh.
     Vertices that share a position (UV seams) are welded so the body is closed by index.
+
+    ``skinned_parts``: merge every primitive of every node skinned to the skin into ``mesh`` (the file
+    as a user loads it: head, body, legs, feet, hat... as one mesh, welded where positions coincide);
+    primitives of nodes without the skin (props) are left out. ``reparent``: joint name -> new parent
+    name, for IK-style joints hanging off the root (see :func:`load_quaternius_more`).
     """
     gltf, buffers = _read_gltf(path)
     skins = gltf.get("skins", [])
@@ -314,9 +432,12 @@ def _load_gltf_character(path: Path, *, name: str, body_mesh: str | None) -> Cha
     bind = np.array([world[n] for n in joint_nodes])
     inverse_bind = _accessor(gltf, buffers, skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
     placements = bind @ inverse_bind
-    if np.abs(placements - placements[0]).max() > 1e-4:
-        raise ValueError(f"{path}: the node rest pose is not the skin's bind pose")
     placement = placements[0].astype(np.float64)
+    if np.abs(placements - placements[0]).max() > 1e-4:
+        # The nodes hold another pose than the bind pose (Quaternius' modular packs store a frame of
+        # an animation): the bind pose is the inverse of each inverse bind matrix, placed in the world
+        # as the first joint is (its node and bind transforms agree).
+        bind = placement @ np.linalg.inv(inverse_bind)
 
     parts = []
     for node in gltf["nodes"]:
@@ -337,13 +458,26 @@ def _load_gltf_character(path: Path, *, name: str, body_mesh: str | None) -> Cha
             joints = _accessor(gltf, buffers, attributes["JOINTS_0"]).astype(np.int64)
             weights = _accessor(gltf, buffers, attributes["WEIGHTS_0"])
             weights = _normalized_accessor(weights, gltf["accessors"][attributes["WEIGHTS_0"]])
-            parts.append((mesh_spec.get("name", ""), positions, faces, joints, weights))
+            parts.append((mesh_spec.get("name", ""), positions, faces, joints, weights, "skin" in node))
     if not parts:
         raise ValueError(f"{path}: no triangle primitive found")
-    body = [p for p in parts if body_mesh is None or p[0] == body_mesh]
+    if skinned_parts:
+        body = [p for p in parts if p[5]]
+        offsets = np.cumsum([0] + [len(p[1]) for p in body[:-1]])
+        merged = (
+            "skinned",
+            np.concatenate([p[1] for p in body]),
+            np.concatenate([p[2] + o for p, o in zip(body, offsets, strict=True)]),
+            np.concatenate([p[3] for p in body]),
+            np.concatenate([p[4] for p in body]),
+            True,
+        )
+        body = [merged]
+    else:
+        body = [p for p in parts if body_mesh is None or p[0] == body_mesh]
     if len(body) != 1:
         raise ValueError(f"{path}: expected one body primitive named {body_mesh!r}, found {len(body)}")
-    _, positions, faces, joints, weights = body[0]
+    _, positions, faces, joints, weights, _ = body[0]
     positions, faces, first_of = _weld(positions, faces)
     skin_weights = weights[first_of].astype(np.float64)
     skin_weights /= skin_weights.sum(axis=1, keepdims=True)
@@ -360,7 +494,7 @@ def _load_gltf_character(path: Path, *, name: str, body_mesh: str | None) -> Cha
             meters_per_unit=1.0,
             source=path,
         )
-    return Character(
+    character = Character(
         name=name,
         mesh=mesh,
         joint_names=joint_names,
@@ -370,7 +504,83 @@ def _load_gltf_character(path: Path, *, name: str, body_mesh: str | None) -> Cha
         skin_indices=skin_indices,
         skin_weights=skin_weights,
         height=_height(mesh),
-        full_mesh=full_mesh,
+        full_mesh=None if skinned_parts else full_mesh,
+    )
+    return _restructured(character, reparent=reparent) if reparent else character
+
+
+def _restructured(
+    character: Character,
+    *,
+    reparent: dict[str, str] | None = None,
+    drop: Sequence[str] = (),
+    add: tuple[str, str, np.ndarray] | None = None,
+) -> Character:
+    """The character with joints moved, dropped or added, reordered parents before children.
+
+    Args:
+        reparent: Joint name -> new parent name (absent names are ignored).
+        drop: Names of weightless leaf joints to remove (absent names are ignored).
+        add: ``(name, parent name, rest position (3,))`` of a new weightless joint (frame: identity
+            rotation at that position).
+
+    Joints keep their rest positions and frames; skin indices follow the new order.
+
+    Raises:
+        ValueError: If a dropped joint carries weight or has children, or the result is not one tree.
+    """
+    names = list(character.joint_names)
+    parents = list(int(p) for p in character.parents)
+    positions = list(character.joint_positions)
+    frames = list(character.bind_transforms)
+    tails = None if character.tail_positions is None else list(character.tail_positions)
+    if add is not None:
+        new_name, parent_name, position = add
+        names.append(new_name)
+        parents.append(names.index(parent_name))
+        positions.append(np.asarray(position, dtype=np.float64))
+        frame = np.eye(4)
+        frame[:3, 3] = position
+        frames.append(frame)
+        if tails is not None:
+            tails.append(np.asarray(position, dtype=np.float64))
+    for child, parent in (reparent or {}).items():
+        if child in names and parent in names:
+            parents[names.index(child)] = names.index(parent)
+    weighted = np.zeros(len(names), dtype=bool)
+    weighted[np.unique(character.skin_indices[character.skin_weights > 0])] = True
+    keep = np.ones(len(names), dtype=bool)
+    for name in drop:
+        if name in names:
+            j = names.index(name)
+            if weighted[j] or j in parents:
+                raise ValueError(f"{character.name}: joint {name} carries weight or children; it cannot be dropped")
+            keep[j] = False
+    children: dict[int, list[int]] = {}
+    for j, p in enumerate(parents):
+        if keep[j]:
+            children.setdefault(p, []).append(j)
+    order, stack = [], list(reversed(children.get(-1, [])))
+    while stack:
+        j = stack.pop()
+        order.append(j)
+        stack.extend(reversed(children.get(j, [])))
+    if len(order) != int(keep.sum()):
+        raise ValueError(f"{character.name}: the restructured joints do not form one tree")
+    rank = np.full(len(names), -1, dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return Character(
+        name=character.name,
+        mesh=character.mesh,
+        joint_names=[names[j] for j in order],
+        parents=np.array([rank[parents[j]] if parents[j] >= 0 else -1 for j in order], dtype=np.int64),
+        joint_positions=np.array([positions[j] for j in order]),
+        bind_transforms=np.array([frames[j] for j in order]),
+        skin_indices=rank[character.skin_indices],
+        skin_weights=character.skin_weights,
+        height=character.height,
+        tail_positions=None if tails is None else np.array([tails[j] for j in order]),
+        full_mesh=character.full_mesh,
     )
 
 
@@ -389,11 +599,23 @@ def _read_gltf(path: Path) -> tuple[dict, list[bytes]]:
         gltf = json.loads(chunks[b"JSON"])
         buffers = [chunks.get(b"BIN\x00", b"")]
         for extra in gltf.get("buffers", [])[1:]:
-            buffers.append(_require(path.parent / extra["uri"]).read_bytes())
+            buffers.append(_buffer_bytes(path, extra["uri"]))
         return gltf, buffers
     gltf = json.loads(path.read_text())
-    buffers = [_require(path.parent / spec["uri"]).read_bytes() for spec in gltf.get("buffers", [])]
+    buffers = [_buffer_bytes(path, spec["uri"]) for spec in gltf.get("buffers", [])]
     return gltf, buffers
+
+
+def _buffer_bytes(path: Path, uri: str) -> bytes:
+    """A buffer's bytes: an embedded ``data:...;base64,`` URI (Quaternius' modular packs) or a file beside ``path``."""
+    if uri.startswith("data:"):
+        import base64
+
+        header, _, payload = uri.partition(",")
+        if not header.endswith(";base64"):
+            raise ValueError(f"{path}: only base64 data URIs are supported, got {header[:40]!r}")
+        return base64.b64decode(payload)
+    return _require(path.parent / uri).read_bytes()
 
 
 def _accessor(gltf: dict, buffers: list[bytes], index: int) -> np.ndarray:
@@ -461,6 +683,55 @@ def _weld(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 # --------------------------------------------------------------------------------------------------
+# Every rigged human of the shared data
+# --------------------------------------------------------------------------------------------------
+
+ALL_CHARACTERS: dict[str, Callable[[str | os.PathLike | None], Character]] = {
+    "makehuman": lambda d: load_makehuman(d),
+    **{
+        f"makehuman-{short}": (lambda t, short: lambda d: load_makehuman(d, target=t, name=f"makehuman-{short}"))(
+            target, short
+        )
+        for short, target in (
+            ("female", "caucasian-female-young"),
+            ("male", "caucasian-male-young"),
+            ("african-female", "african-female-young"),
+            ("asian-male", "asian-male-young"),
+            ("old-male", "caucasian-male-old"),
+            ("child", "caucasian-female-child"),
+        )
+    },
+    "makehuman-male-heavy": lambda d: load_makehuman(
+        d,
+        target="caucasian-male-young",
+        targets=[("universal-male-young-maxmuscle-maxweight", 1.0)],
+        name="makehuman-male-heavy",
+    ),
+    "makehuman-female-thin": lambda d: load_makehuman(
+        d,
+        target="african-female-young",
+        targets=[("universal-female-young-minmuscle-minweight", 1.0)],
+        name="makehuman-female-thin",
+    ),
+    "makehuman-tall": lambda d: load_makehuman(
+        d,
+        target="asian-male-young",
+        targets=[("height-male-young-averagemuscle-averageweight-maxheight", 0.5)],
+        name="makehuman-tall",
+    ),
+    "superhero": lambda d: load_quaternius(d, as_shipped=True),
+    **{label: (lambda lab: lambda d: load_quaternius_more(lab, d))(label) for label in QUATERNIUS_MORE},
+    **{label: (lambda lab: lambda d: load_mesh2motion(lab, d))(label) for label in MESH2MOTION},
+    "cesiumman": lambda d: load_cesiumman(d),
+}
+"""Every rigged human character of ``../shared/data/characters`` as it ships, by label: MakeHuman's
+base mesh alone and with each ethnic/age target, the two ``universal-*`` weight/muscle targets each on
+top of an ethnic/age target (heavy muscular caucasian male, thin african female), the height target at
+weight 0.5 on the asian male; Superhero Male with its eyes and eyebrows; the four of
+``quaternius/more``; the two of ``mesh2motion``; CesiumMan. (The Fox is not human: left out.)"""
+
+
+# --------------------------------------------------------------------------------------------------
 # Joint tags and extremities
 # --------------------------------------------------------------------------------------------------
 
@@ -523,25 +794,60 @@ MAJOR_JOINT_NAMES = {
         "right_ankle": "leg_joint_R_3",
     },
 }
+# mesh2motion's UE-style skeleton spells the head joint in lower case.
+MAJOR_JOINT_NAMES["ue-m2m"] = {**MAJOR_JOINT_NAMES["ue"], "head": "head"}
+# Quaternius' modular packs (Ultimate Modular Men/Women, Zombie Apocalypse Kit): Blender-style ``.L``/``.R``.
+MAJOR_JOINT_NAMES["umm"] = {
+    "hips": "Hips",
+    "spine": "Abdomen",
+    "chest": "Chest",
+    "neck": "Neck",
+    "head": "Head",
+    **{
+        f"{side}_{part}": f"{name}.{s}"
+        for side, s in (("left", "L"), ("right", "R"))
+        for part, name in (
+            ("shoulder", "UpperArm"),
+            ("elbow", "LowerArm"),
+            ("wrist", "Wrist"),
+            ("upper_leg", "UpperLeg"),
+            ("knee", "LowerLeg"),
+            ("ankle", "Foot"),
+        )
+    },
+}
+# The zombie has no Chest (Torso is its top spine joint) and no wrist (see load_quaternius_more).
+MAJOR_JOINT_NAMES["umm-zombie"] = {**MAJOR_JOINT_NAMES["umm"], "chest": "Torso"}
 
-# Per naming: the distal joint of each limb (foot direction) and the "joint" extremity of each limb.
+# Per naming: the distal joint of each limb (foot direction) and the "joint" extremity of each limb,
+# as candidates tried in order (Kenney's zombie has an index finger only; the modular packs no toes).
 _TOE_NAMES = {
-    "cmu": {"left": "LeftToeBase", "right": "RightToeBase"},
-    "ue": {"left": "ball_l", "right": "ball_r"},
-    "cesium": {"left": "leg_joint_L_5", "right": "leg_joint_R_5"},
+    "cmu": {"left": ("LeftToeBase",), "right": ("RightToeBase",)},
+    "ue": {"left": ("ball_l",), "right": ("ball_r",)},
+    "ue-m2m": {"left": ("ball_l",), "right": ("ball_r",)},
+    "cesium": {"left": ("leg_joint_L_5",), "right": ("leg_joint_R_5",)},
+    "umm": {"left": (), "right": ()},
+    "umm-zombie": {"left": (), "right": ()},
 }
 _FINGER_NAMES = {
-    "cmu": {"left": "LeftHandFinger1", "right": "RightHandFinger1"},
-    "ue": {"left": "middle_04_leaf_l", "right": "middle_04_leaf_r"},
-    "cesium": {"left": "Skeleton_arm_joint_L__2_", "right": "Skeleton_arm_joint_R__3_"},
+    "cmu": {"left": ("LeftHandFinger1",), "right": ("RightHandFinger1",)},
+    "ue": {"left": ("middle_04_leaf_l",), "right": ("middle_04_leaf_r",)},
+    "ue-m2m": {"left": ("middle_04_leaf_l", "index_04_leaf_l"), "right": ("middle_04_leaf_r", "index_04_leaf_r")},
+    "cesium": {"left": ("Skeleton_arm_joint_L__2_",), "right": ("Skeleton_arm_joint_R__3_",)},
+    "umm": {"left": ("Middle4.L",), "right": ("Middle4.R",)},
+    "umm-zombie": {"left": ("Middle3.L",), "right": ("Middle3.R",)},
 }
+
+
+def _first_present(character: Character, names: tuple[str, ...]) -> int | None:
+    return next((character.index(n) for n in names if n in character.joint_names), None)
 
 
 def _naming(character: Character) -> str:
     for naming, table in MAJOR_JOINT_NAMES.items():
         if all(name in character.joint_names for name in table.values()):
             return naming
-    raise ValueError(f"{character.name}: joint names match no known naming (CMU, UE, CesiumMan)")
+    raise ValueError(f"{character.name}: joint names match no known naming ({', '.join(MAJOR_JOINT_NAMES)})")
 
 
 def major_joints(character: Character) -> dict[str, int]:
@@ -591,7 +897,7 @@ def extremities(character: Character, *, method: str = "surface") -> dict[str, n
         raise ValueError(f"method must be 'surface' or 'joint', got {method!r}")
     naming = _naming(character)
     major = major_joints(character)
-    toe = {side: character.index(name) for side, name in _TOE_NAMES[naming].items()}
+    toe = {side: _first_present(character, names) for side, names in _TOE_NAMES[naming].items()}
     if method == "joint":
         return _joint_extremities(character, naming, toe)
 
@@ -609,14 +915,18 @@ def extremities(character: Character, *, method: str = "surface") -> dict[str, n
         candidates = np.flatnonzero(np.isin(dominant, subtree(character.parents, owner)))
         if not len(candidates):
             raise ValueError(f"{character.name}: no vertex is skinned to the {tag} ({character.joint_names[owner]})")
-        direction = position[distal] - position[proximal]
+        if distal is None:  # no toe joint (modular packs): the foot points from the ankle to its vertices' mean
+            direction = vertices[candidates].mean(axis=0) - position[proximal]
+        else:
+            direction = position[distal] - position[proximal]
         reach = vertices[candidates] @ (direction / np.linalg.norm(direction))
         tips[tag] = vertices[candidates[np.argmax(reach)]].copy()
     return tips
 
 
 def _joint_extremities(character: Character, naming: str, toe: dict[str, int]) -> dict[str, np.ndarray]:
-    finger = {side: character.index(name) for side, name in _FINGER_NAMES[naming].items()}
+    finger = {side: _first_present(character, names) for side, names in _FINGER_NAMES[naming].items()}
+    toe = {side: major_joints(character)[f"{side}_ankle"] if j is None else j for side, j in toe.items()}
     head = major_joints(character)["head"]
     if naming == "cmu":
         tails = character.tail_positions
