@@ -160,6 +160,15 @@ def _case_file(cache: Path, seed: int, label: str, pose: str) -> Path:
     return cache / f"v{_CACHE_VERSION}-seed{seed}" / label / f"{pose}.pkl"
 
 
+class _CaseUnpickler(pickle.Unpickler):
+    """Reads cache files written by ``python -m benchmarks.bench_broad`` (classes under ``__main__``)."""
+
+    def find_class(self, module, name):
+        if module in ("__main__", "__mp_main__") and name in ("BroadCase", "Row"):
+            return globals()[name]
+        return super().find_class(module, name)
+
+
 def _character_cases(label: str, seed: int, quick: bool, cache: str | None, data_dir: str | None) -> list[BroadCase]:
     """Pose, extract and classify one character's cases (from the cache where present)."""
     from rigwarp.pipeline import extract_skeleton
@@ -178,7 +187,7 @@ def _character_cases(label: str, seed: int, quick: bool, cache: str | None, data
             path = _case_file(Path(cache), seed, label, case.pose) if cache else None
             if path is not None and path.is_file():
                 with open(path, "rb") as handle:
-                    stored = pickle.load(handle)
+                    stored = _CaseUnpickler(handle).load()
                 stored.posed.character = character
                 out.append(stored)
                 continue
@@ -255,11 +264,28 @@ def _skeletons(labels: Sequence[str], data_dir: str | None):
     return out
 
 
+def _ancestors(parents: np.ndarray, joint: int) -> list[int]:
+    chain = [int(joint)]
+    while parents[chain[-1]] >= 0:
+        chain.append(int(parents[chain[-1]]))
+    return chain
+
+
 def _own_skeleton(character: Character):
+    """The character's own logic skeleton, its major joints and the limb joints ``fit`` needs.
+
+    The ``hips`` limb joint is where the legs and the spine part (the lowest common ancestor of both
+    upper legs and the spine joint): the hips joint itself, except in Quaternius' modular rigs, whose
+    legs hang off ``Body``, the parent of ``Hips``.
+    """
     logic = character_logic_skeleton(character)
     major = major_joints(character)
     names = character.joint_names
-    limb_joints = {"hips": names[major["hips"]], "head": names[major["head"]]}
+    common = set(_ancestors(character.parents, major["spine"]))
+    for tag in ("left_upper_leg", "right_upper_leg"):
+        common &= set(_ancestors(character.parents, major[tag]))
+    hips = max(common)  # parents come before children: the deepest common ancestor has the largest index
+    limb_joints = {"hips": names[hips], "head": names[major["head"]]}
     for side in ("left", "right"):
         limb_joints[f"{side}_hand"] = names[major[f"{side}_wrist"]]
         limb_joints[f"{side}_foot"] = names[major[f"{side}_ankle"]]
@@ -603,4 +629,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # Run the importable module's main so cached classes and pool tasks are named
+    # benchmarks.bench_broad.*, loadable from a script, not __main__.*.
+    from benchmarks.bench_broad import main as _main
+
+    raise SystemExit(_main())

@@ -68,6 +68,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp
 
+from benchmarks.report import machine_description, markdown_table, update_section
 from groundtruth.characters import (
     Character,
     default_data_dir,
@@ -77,7 +78,6 @@ from groundtruth.characters import (
     load_quaternius,
     major_joints,
 )
-from benchmarks.report import machine_description, markdown_table, update_section
 from rigwarp.fit import fit
 from rigwarp.pipeline import extract_skeleton
 from rigwarp.retarget import retarget_motion, world_animation
