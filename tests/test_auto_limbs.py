@@ -8,7 +8,7 @@ import warp as wp
 import warp.geometry
 from scipy.spatial.transform import Rotation
 
-from benchmarks.characters import default_data_dir
+from groundtruth.characters import default_data_dir
 from rigwarp.auto_limbs import (
     DEFAULT_THRESHOLD,
     NOT_HUMAN_ENERGY,
@@ -235,7 +235,7 @@ def test_proposal_is_deterministic(mannequin_skeleton):
 
 
 def _posed(shared_data, character: str, pose: str):
-    from benchmarks.posing import generate_cases
+    from groundtruth.posing import generate_cases
 
     accepted, rejected = generate_cases([character], poses=[pose], bvh_frames={}, data_dir=shared_data)
     return (accepted + rejected)[0]
