@@ -145,6 +145,8 @@ class Row:
     joints_outside: int = 0
     extract_seconds: float = 0.0
     fit_seconds: float = 0.0
+    label_seconds: float = 0.0
+    voxel_length: float = float("nan")
 
     @property
     def mean_error(self) -> float:
@@ -309,7 +311,7 @@ def evaluate(
         placements: ``joint_placement`` values (default: every one ``fit`` accepts, :func:`placements`).
         data_dir: The shared data folder (for the foreign skeletons).
     """
-    from rigwarp.auto_limbs import LimbLabelError, propose_limbs
+    from rigwarp.auto_limbs import LimbLabelError
     from rigwarp.errors import RigwarpError
     from rigwarp.fit import fit
     from rigwarp.limb_tags import LIMBS
@@ -334,7 +336,7 @@ def evaluate(
                 logic, logic_major, limb_joints = own_cache[item.label]
             else:
                 logic, logic_major, limb_joints = foreign[skeleton]
-            proposal = None
+            labelled, labelled_seconds = None, 0.0
             for placement in chosen_placements:
                 for picker in pickers:
                     row = Row(
@@ -351,27 +353,43 @@ def evaluate(
                     )
                     limbs = {"auto": "auto", "tips": dict(case.extremities), "ends": oracle}[picker]
                     start = time.perf_counter()
+                    fitted_geometric, fitted_parts = geometric, parts
                     try:
-                        rig = fit(logic, geometric, limbs=limbs, limb_joints=limb_joints, joint_placement=placement)
+                        if picker == "auto":  # the user's path: rig's labelled extraction (finer grids if unsure)
+                            if labelled is None:
+                                labelled_start = time.perf_counter()
+                                labelled = _labelled(item, logic, limb_joints)
+                                labelled_seconds = time.perf_counter() - labelled_start
+                            if isinstance(labelled, Exception):
+                                raise labelled
+                            fitted_geometric = labelled.geometric
+                            if fitted_geometric is not geometric:
+                                fitted_parts = end_body_parts(character, case.mesh, fitted_geometric)
+                            limbs = labelled.limb_nodes
+                            row.voxel_length = float(fitted_geometric.voxel_length)
+                            row.label_seconds = labelled_seconds
+                        rig = fit(
+                            logic, fitted_geometric, limbs=limbs, limb_joints=limb_joints, joint_placement=placement
+                        )
                     except (RigwarpError, NotImplementedError) as exc:
                         row.fit_seconds = time.perf_counter() - start
                         row.reason = str(exc).splitlines()[0][:200]
                         if picker == "auto" and isinstance(exc, LimbLabelError):
-                            got = getattr(exc, "proposal", None)
+                            got, where = getattr(exc, "proposal", None), getattr(exc, "geometric", None)
                             if got is not None:
+                                same = where is None or where is geometric
+                                judged = parts if same else end_body_parts(character, case.mesh, where)
                                 row.wrong_confident = sum(
-                                    parts.get(got.labels[t]) != t and got.confidence[t] >= CONFIDENT for t in LIMBS
+                                    judged.get(got.labels[t]) != t and got.confidence[t] >= CONFIDENT for t in LIMBS
                                 )
                         rows.append(row)
                         continue
                     row.fit_seconds = time.perf_counter() - start
                     row.rigged = True
-                    right = {t: parts.get(rig.limb_nodes[t]) == t for t in LIMBS}
+                    right = {t: fitted_parts.get(rig.limb_nodes[t]) == t for t in LIMBS}
                     row.labels_right = all(right.values())
                     if picker == "auto" and not row.labels_right:
-                        # fit returns no confidences: the proposal fit's auto path starts from tells them.
-                        if proposal is None:
-                            proposal = propose_limbs(geometric, logic=logic, limb_joints=limb_joints)
+                        proposal = labelled.proposal
                         row.wrong_confident = sum(
                             not right[t]
                             and proposal.labels[t] == rig.limb_nodes[t]
@@ -382,11 +400,37 @@ def evaluate(
                         if tag in logic_major:
                             d = np.linalg.norm(rig.positions[logic_major[tag]] - case.joint_positions[truth_major[tag]])
                             row.errors[tag] = float(100.0 * d / case.height)
-                    outside = outside_solid(geometric.solid, rig.positions)
+                    outside = outside_solid(fitted_geometric.solid, rig.positions)
                     row.joints_outside = int(outside.sum())
                     row.major_outside = int(outside[list(logic_major.values())].sum())
                     rows.append(row)
     return rows
+
+
+def _labelled(item: BroadCase, logic, limb_joints):
+    """``rigwarp.pipeline.extract_labelled`` on the case (its cached extraction reused), or the error it raised.
+
+    The extraction at the voxel size asked for comes from the cache; finer sizes, which the labelling
+    tries only where it is unsure, are extracted here.
+    """
+    from rigwarp import pipeline
+    from rigwarp.errors import RigwarpError
+
+    cached = item.posed.geometric
+    original = pipeline.extract_skeleton_device
+
+    def extract(mesh, voxel_size, voxel_length, *args):
+        if voxel_length is not None and abs(voxel_length - cached.voxel_length) <= 1e-9 * voxel_length:
+            return cached, None
+        return original(mesh, voxel_size, voxel_length, *args)
+
+    pipeline.extract_skeleton_device = extract
+    try:
+        return pipeline.extract_labelled(item.posed.mesh, logic, limb_joints=limb_joints)
+    except RigwarpError as exc:
+        return exc
+    finally:
+        pipeline.extract_skeleton_device = original
 
 
 def _evaluate_character(task) -> tuple[list[Row], int, float]:

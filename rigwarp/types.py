@@ -119,6 +119,13 @@ class VoxelGrid:
         """
         return self.voxel_length
 
+    def __setstate__(self, state: dict) -> None:
+        # Grids pickled before the absolute edge was named voxel_length load under the new name.
+        if "voxel_size" in state and "voxel_length" not in state:
+            state = {**state, "voxel_length": state["voxel_size"]}
+            del state["voxel_size"]
+        self.__dict__.update(state)
+
     @property
     def shape(self) -> tuple[int, int, int]:
         return tuple(int(n) for n in self.occupancy.shape)
