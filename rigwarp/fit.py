@@ -38,12 +38,24 @@ import numpy as np
 from .errors import InputError, SkeletonError
 from .limb_picks import LimbPick, resolve_limb_nodes
 from .limb_tags import LIMBS, LimbJoints, find_limb_joints
-from .placement import fused_legs_shift, hips_below_node, refine_fractions, shoulder_on_torso
+from .placement import (
+    INSIDE_TOLERANCE,
+    SolidDistance,
+    fused_legs_shift,
+    hips_below_node,
+    nearest_on_polyline,
+    pull_inside,
+    refine_fractions,
+    shoulder_on_torso,
+)
 from .polyline import arc_lengths, at_arc_length
 from .transforms import align_directions, compose, local_from_world
 from .types import GeometricSkeleton, LogicSkeleton, Rig
 
-__all__ = ["LIMBS", "assign_root", "fit", "resolve_limb_nodes"]
+__all__ = ["JOINT_PLACEMENTS", "LIMBS", "assign_root", "fit", "resolve_limb_nodes"]
+
+JOINT_PLACEMENTS = ("refined", "arclength", "paper")
+"""Accepted ``joint_placement`` values of :func:`fit` (see the module docstring)."""
 
 
 def assign_root(geometric: GeometricSkeleton, limb_nodes: Mapping[str, int]) -> tuple[int, int]:
@@ -124,8 +136,10 @@ def fit(
         LimbLabelError: If automatic labels are not confident; it carries the proposal.
         SkeletonError: If the picked limbs do not form a body (e.g. a limb's path is empty).
     """
-    if joint_placement not in ("arclength", "refined"):
-        raise InputError(f"joint_placement must be 'arclength' or 'refined', got {joint_placement!r}")
+    if joint_placement not in JOINT_PLACEMENTS:
+        raise InputError(
+            f"joint_placement must be one of {', '.join(repr(p) for p in JOINT_PLACEMENTS)}, got {joint_placement!r}"
+        )
     tags = find_limb_joints(logic, dict(limb_joints) if limb_joints else None)
     if isinstance(limbs, str) or set(limbs) < set(LIMBS):
         if isinstance(limbs, str) and limbs != "auto":
@@ -152,7 +166,11 @@ def fit(
         "left_foot": geometric.path(hip, limb_nodes["left_foot"]),
         "right_foot": geometric.path(hip, limb_nodes["right_foot"]),
     }
-    if _spine_share(geometric.path_length(paths["spine"]), geometric.path_length(paths["head"])) < 0.25 * _spine_share(
+    if joint_placement == "paper":
+        # One chain per limb from the hips joint, on the tree path from the hip node (see the module docstring).
+        chains = {tag: _path_up(logic.parents, tags.ends[tag], tags.hips) for tag in LIMBS}
+        paths = {tag: geometric.path(hip, limb_nodes[tag]) for tag in LIMBS}
+    elif _spine_share(geometric.path_length(paths["spine"]), geometric.path_length(paths["head"])) < 0.25 * _spine_share(
         _chain_length(rest_positions, chains["spine"]), _chain_length(rest_positions, chains["head"])
     ):
         # The geometric spine is too short for the logic one: spread spine and head joints along hip -> head.
@@ -172,6 +190,8 @@ def fit(
         )
 
     global_scale = _global_scale(rest_positions, chains, curves)
+    solid = SolidDistance(geometric.solid)
+    placed_by: dict[int, str] = {}  # chain joint -> the chain that placed it
     for name, chain in chains.items():
         polyline, thickness = curves[name]
         logic_length = _chain_length(rest_positions, chain)
@@ -186,11 +206,15 @@ def fit(
             if np.isnan(positions[joint, 0]):  # the first chain to reach a shared joint places it
                 positions[joint] = point
                 chain_scale[joint] = geo_length / logic_length if logic_length > 0 else np.nan
+                placed_by[joint] = name
     if joint_placement == "refined":
-        _place_fused_shoulders(positions, chains, tags, rest_positions, global_scale)
+        _place_fused_shoulders(positions, chains, tags, rest_positions, global_scale, solid)
     chain_scale[np.isnan(chain_scale)] = global_scale
+    fitted = ~np.isnan(positions[:, 0])
+    chain_moved = _move_chain_joints_inside(positions, placed_by, curves, solid)
 
     rotations = _orient(logic, rest_world, positions, chain_scale, tags.hips, global_scale)
+    carried_moved = _move_carried_joints_inside(positions, logic.parents, fitted, tags.hips, solid)
     bind = compose(rotations @ rest_world[:, :3, :3], positions)
     return Rig(
         joint_names=list(logic.joint_names),
@@ -203,6 +227,11 @@ def fit(
         limb_joints={**tags.ends, "hips": int(tags.hips)},
         hip_node=int(hip),
         chest_node=int(chest),
+        diagnostics={
+            "chain_joints_moved_inside": chain_moved,
+            "carried_joints_moved_inside": carried_moved,
+            "joints_moved_inside": chain_moved + carried_moved,
+        },
     )
 
 
@@ -234,6 +263,7 @@ def _place_fused_shoulders(
     tags: LimbJoints,
     rest_positions: np.ndarray,
     global_scale: float,
+    solid: SolidDistance,
 ) -> None:
     """Move each shoulder of an arm fused with the torso beside the torso (``positions`` edited in place).
 
@@ -261,6 +291,62 @@ def _place_fused_shoulders(
         inner = _cumulative_fractions(rest_positions[arm[: k + 1]])
         for joint, f in zip(arm[1:k], inner[1:k], strict=True):
             positions[joint] = (1.0 - f) * positions[arm[0]] + f * moved
+
+
+def _move_chain_joints_inside(
+    positions: np.ndarray, placed_by: dict[int, str], curves: dict, solid: SolidDistance
+) -> int:
+    """Pull each chain joint lying off the solid back toward its chain's curve (``positions`` edited in place).
+
+    A joint farther than :data:`rigwarp.placement.INSIDE_TOLERANCE` voxels from the solid (a shoulder
+    set beside the torso, a hips joint dropped below the crotch) moves along the line to the
+    nearest point of the curve it was placed on, the curve skeleton inside the body, to the first
+    point inside (:func:`rigwarp.placement.pull_inside`). Nothing moves where the solid is empty.
+
+    Returns:
+        The number of joints moved.
+    """
+    joints = np.array(sorted(placed_by), dtype=np.int64)
+    if solid.empty or len(joints) == 0 or solid.inside(positions[joints]).all():
+        return 0
+    moved = 0
+    far = joints[solid.distance(positions[joints]) > INSIDE_TOLERANCE]
+    for joint in far:
+        target = nearest_on_polyline(curves[placed_by[int(joint)]][0], positions[joint])
+        positions[joint] = pull_inside(positions[joint], target, solid)
+        moved += 1
+    return moved
+
+
+def _move_carried_joints_inside(
+    positions: np.ndarray, parents: np.ndarray, fitted: np.ndarray, hips: int, solid: SolidDistance
+) -> int:
+    """Keep the joints carried with their parent (fingers, toes, jaw, eyes) inside the solid (in place).
+
+    Parents first, each carried joint first follows any move of its parent (or of the hips, for a
+    second root); then, if it lies farther than :data:`rigwarp.placement.INSIDE_TOLERANCE` voxels
+    from the solid, it moves back along the line toward its parent to the first point inside. Both
+    keep the direction from the parent, so the carried rotations stay those of the bones. Joints
+    above the hips (a reference root at the floor) carry no body part and keep their place.
+
+    Returns:
+        The number of joints moved (not counting those only following their parent).
+    """
+    above = set(_ancestors(parents, hips))
+    carried = np.array([j for j in range(len(parents)) if not fitted[j] and j not in above], dtype=np.int64)
+    if solid.empty or len(carried) == 0 or solid.inside(positions[carried]).all():
+        return 0
+    shift = np.zeros_like(positions)
+    moved = 0
+    for joint in carried:
+        anchor = hips if parents[joint] < 0 else int(parents[joint])
+        start = positions[joint].copy()
+        positions[joint] += shift[anchor]
+        if solid.distance(positions[joint])[0] > INSIDE_TOLERANCE:
+            positions[joint] = pull_inside(positions[joint], positions[anchor], solid)
+            moved += 1
+        shift[joint] = positions[joint] - start
+    return moved
 
 
 def _project_on_polyline(polyline: np.ndarray, point: np.ndarray) -> tuple[float, float]:

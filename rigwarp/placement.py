@@ -37,19 +37,24 @@ from __future__ import annotations
 import numpy as np
 
 from .polyline import arc_lengths, at_arc_length
+from .types import VoxelGrid
 
 __all__ = [
     "BEND_MIN_DEGREES",
     "BEND_SCALE",
     "FUSED_LEGS_RATIO",
     "HIP_DROP",
+    "INSIDE_TOLERANCE",
     "PELVIS_DIP",
     "PELVIS_RISE",
     "SHOULDER_DROP",
+    "SolidDistance",
     "THICKNESS_MIN_DIP",
     "WINDOW",
     "fused_legs_shift",
     "hips_below_node",
+    "nearest_on_polyline",
+    "pull_inside",
     "refine_fractions",
     "shoulder_on_torso",
 ]
@@ -307,3 +312,93 @@ def shoulder_on_torso(
     side -= (side @ tangent) * tangent
     norm = np.linalg.norm(side)
     return point + offset * side / norm if norm > 0 else curve_shoulder.copy()
+
+
+INSIDE_TOLERANCE = 1.0
+"""Farthest a joint may lie from the solid [voxels] (from the centre of the nearest object voxel) before it is moved."""
+
+
+class SolidDistance:
+    """Distance from points to a solid grid's object voxels, its distance transform built only when needed.
+
+    Most joints lie in object voxels, which a lookup answers; the Euclidean distance transform of the
+    background (``scipy.ndimage.distance_transform_edt`` of the grid padded by one empty layer, with
+    the index of the nearest object voxel) is computed the first time a point lies in an empty voxel.
+
+    Args:
+        solid: The voxelized mesh (:class:`rigwarp.types.VoxelGrid`, voxel (i, j, k) centred at
+            ``origin + (ijk + 0.5) * voxel_size``).
+    """
+
+    def __init__(self, solid: VoxelGrid):
+        self.solid = solid
+        self._occupancy = np.pad(np.asarray(solid.occupancy) != 0, 1)
+        self._nearest: np.ndarray | None = None
+        self.empty = not self._occupancy.any()
+
+    def _padded_indices(self, points: np.ndarray) -> np.ndarray:
+        """Padded-grid indices (N, 3) of the voxels holding ``points`` (N, 3), clamped to the grid."""
+        ijk = self.solid.indices(np.asarray(points, dtype=np.float64).reshape(-1, 3)) + 1
+        return np.clip(ijk, 0, np.array(self._occupancy.shape) - 1)
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point (N, 3) [mesh units] lies in an object voxel, shape (N,), bool."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        ijk = self.solid.indices(points) + 1
+        within = np.all((ijk >= 0) & (ijk < np.array(self._occupancy.shape)), axis=1)
+        ijk = self._padded_indices(points)
+        return within & self._occupancy[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+
+    def nearest_object_voxel(self, points: np.ndarray) -> np.ndarray:
+        """Centre [mesh units] (N, 3) of the object voxel nearest the voxel of each point (N, 3)."""
+        if self.empty:
+            raise ValueError("the solid has no object voxels")
+        if self._nearest is None:
+            from scipy.ndimage import distance_transform_edt
+
+            _, self._nearest = distance_transform_edt(~self._occupancy, return_indices=True)
+        ijk = self._padded_indices(points)
+        near = self._nearest[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]].T - 1
+        return self.solid.centers(near)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance [voxels] (N,) from each point (N, 3) to the nearest object voxel's centre; 0 inside one."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.zeros(len(points))
+        outside = ~self.inside(points)
+        if outside.any() and not self.empty:
+            near = self.nearest_object_voxel(points[outside])
+            out[outside] = np.linalg.norm(points[outside] - near, axis=1) / self.solid.voxel_size
+        elif outside.any():
+            out[outside] = np.inf
+        return out
+
+
+def pull_inside(point: np.ndarray, toward: np.ndarray, solid: SolidDistance) -> np.ndarray:
+    """First point [mesh units] (3,) inside the solid on the segment from ``point`` to ``toward`` (3,).
+
+    The segment is sampled every half voxel from ``point``; the first sample in an object voxel is
+    returned. Where none is (``toward`` itself lies outside), the centre of the object voxel nearest
+    ``point`` is. The joint so moves as little as the line allows, and keeps its direction from
+    ``toward`` (its parent, or the nearest point of its curve).
+    """
+    point = np.asarray(point, dtype=np.float64)
+    toward = np.asarray(toward, dtype=np.float64)
+    length = float(np.linalg.norm(toward - point))
+    count = max(2, int(np.ceil(2.0 * length / solid.solid.voxel_size)) + 1)
+    samples = point + np.linspace(0.0, 1.0, count)[:, None] * (toward - point)
+    inside = solid.inside(samples)
+    if inside.any():
+        return samples[int(np.argmax(inside))]
+    return solid.nearest_object_voxel(point[None])[0]
+
+
+def nearest_on_polyline(polyline: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """The point [mesh units] (3,) of ``polyline`` (n, 3) nearest ``point`` (3,)."""
+    polyline = np.asarray(polyline, dtype=np.float64)
+    if len(polyline) < 2:
+        return polyline[0].copy()
+    a, ab = polyline[:-1], np.diff(polyline, axis=0)
+    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-24), 0.0, 1.0)
+    nearest = a + t[:, None] * ab
+    return nearest[int(np.argmin(np.linalg.norm(nearest - point, axis=1)))]

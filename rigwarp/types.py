@@ -288,6 +288,8 @@ class Rig:
         limb_joints: Logic joint index that ends each limb tag's chain, and ``"hips"``.
         hip_node: Geometric node id taken as the hip.
         chest_node: Geometric node id where the head and arm chains part.
+        diagnostics: Counts from the fit, e.g. ``joints_moved_inside`` (joints placed off the
+            solid and moved into it; see :func:`rigwarp.fit.fit`).
     """
 
     joint_names: list[str]
@@ -300,6 +302,7 @@ class Rig:
     limb_joints: dict[str, int]
     hip_node: int = -1
     chest_node: int = -1
+    diagnostics: dict[str, int] = field(default_factory=dict)
 
     @property
     def joint_count(self) -> int:

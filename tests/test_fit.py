@@ -269,3 +269,115 @@ def test_fit_refined_raises_a_chest_whose_arms_join_the_spine_low():
     assert np.allclose(arclength.positions[chest], low)
     # Logic spine (40 cm) = head chain (40 cm): the chest point moves up by (0.65 - 0.15) / 2.
     assert np.allclose(refined.positions[chest], (0.0, 1.4, 0.0), atol=1e-6)
+
+
+# A star: every limb leaves the hip node on a straight line, so each root -> end path is a segment.
+STAR_ENDS = {
+    "head": (0.0, 1.8, 0.0),
+    "left_arm": (0.7, 1.6, 0.0),
+    "right_arm": (-0.7, 1.6, 0.1),
+    "left_leg": (0.1, 0.02, 0.1),
+    "right_leg": (-0.1, 0.02, 0.0),
+}
+
+
+def test_fit_paper_places_joints_at_their_fraction_of_the_root_to_end_segment():
+    """Put each joint at its hips -> end normalized arc length on the straight hip -> end path; shared joints by the head."""
+    geometric, tips = build_geometric({name: [HIP, end] for name, end in STAR_ENDS.items()}, HIP)
+    rig = fit(logic_skeleton(), geometric, limbs=_limbs(tips), joint_placement="paper")
+    hip = np.asarray(HIP)
+
+    def on(limb, fraction):
+        return hip + fraction * (np.asarray(STAR_ENDS[limb]) - hip)
+
+    clavicle = np.sqrt(5.0**2 + 5.0**2)
+    arm = 15 + 25 + clavicle + 12 + 28 + 25 + 18  # Hips -> LeftHand_end [cm]
+    thigh = np.sqrt(9.0**2 + 5.0**2)
+    leg = thigh + 42 + 42 + np.sqrt(5.0**2 + 14.0**2)  # Hips -> LeftFoot_end [cm]
+    expected = {
+        "Hips": hip,
+        # The head chain (hips 0 -> head end 80 cm) comes first and places the spine joints.
+        "Spine": on("head", 15 / 80),
+        "Chest": on("head", 40 / 80),
+        "Neck": on("head", 52 / 80),
+        "Head": on("head", 62 / 80),
+        "Head_end": on("head", 1.0),
+        "LeftShoulder": on("left_arm", (40 + clavicle) / arm),
+        "LeftArm": on("left_arm", (52 + clavicle) / arm),
+        "LeftForeArm": on("left_arm", (80 + clavicle) / arm),
+        "RightHand": on("right_arm", (105 + clavicle) / arm),
+        "RightHand_end": on("right_arm", 1.0),
+        "LeftUpLeg": on("left_leg", thigh / leg),
+        "LeftLeg": on("left_leg", (thigh + 42) / leg),
+        "RightFoot": on("right_leg", (thigh + 84) / leg),
+    }
+    for name, point in expected.items():
+        np.testing.assert_allclose(rig.positions[rig.joint_names.index(name)], point, atol=1e-9, err_msg=name)
+
+
+def test_fit_paper_differs_from_arclength_where_the_chains_split_at_the_chest():
+    """On a bent figure, paper places an arm joint by the whole hips -> hand chain, arclength by chest -> hand."""
+    geometric, tips = stick_figure()
+    names = logic_skeleton().joint_names
+    paper = fit(logic_skeleton(), geometric, limbs=_limbs(tips), joint_placement="paper")
+    arclength = fit(logic_skeleton(), geometric, limbs=_limbs(tips), joint_placement="arclength")
+    path = geometric.positions[geometric.path(paper.hip_node, tips["left_arm"])]
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    arm = 15 + 25 + np.sqrt(50.0) + 12 + 28 + 25 + 18
+    elbow = paper.positions[names.index("LeftForeArm")]
+    nearest = int(np.argmin(np.linalg.norm(path - elbow, axis=1)))
+    assert _distance_to_polyline(elbow, path) < 1e-9
+    assert along[nearest] / along[-1] == pytest.approx((80 + np.sqrt(50.0)) / arm, abs=0.02)
+    assert not np.allclose(elbow, arclength.positions[names.index("LeftForeArm")], atol=1e-3)
+
+
+def test_fit_rejects_an_unknown_joint_placement():
+    """Refuse a joint_placement that is not one of JOINT_PLACEMENTS, naming the value."""
+    from rigwarp.errors import InputError
+
+    geometric, tips = stick_figure()
+    with pytest.raises(InputError, match="'straight'"):
+        fit(logic_skeleton(), geometric, limbs=_limbs(tips), joint_placement="straight")
+
+
+def _tube_solid(geometric: GeometricSkeleton, radius_voxels: int = 1) -> VoxelGrid:
+    """A thin solid: the voxels within ``radius_voxels`` (Chebyshev) of the skeleton's nodes (voxel 0.01)."""
+    voxel = 0.01
+    origin = geometric.positions.min(axis=0) - 10 * voxel
+    shape = np.ceil((geometric.positions.max(axis=0) + 10 * voxel - origin) / voxel).astype(int)
+    occupancy = np.zeros(shape, np.uint8)
+    ijk = np.floor((geometric.positions - origin) / voxel).astype(int)
+    r = radius_voxels
+    for offset in itertools.product(range(-r, r + 1), repeat=3):
+        cells = ijk + offset
+        occupancy[cells[:, 0], cells[:, 1], cells[:, 2]] = 1
+    return VoxelGrid(occupancy, origin, voxel)
+
+
+def test_fit_moves_joints_outside_a_thin_solid_inside():
+    """Move the dropped hips and the carried thumb off a one-voxel tube back inside it, the thumb toward its hand."""
+    from rigwarp.placement import SolidDistance
+
+    geometric, tips = stick_figure()
+    geometric.thickness[:] = 0.1  # the hips joint drops HIP_DROP * 0.1 = 6 voxels below the hip node
+    logic = logic_skeleton(fingers=True)
+    loose = fit(logic, geometric, limbs=_limbs(tips))  # empty solid: nothing to keep joints in
+    geometric.solid = _tube_solid(geometric)
+    rig = fit(logic, geometric, limbs=_limbs(tips))
+    solid = SolidDistance(geometric.solid)
+    names = logic.joint_names
+    hand, thumb, tip = (names.index(n) for n in ("LeftHand", "LeftThumb", "LeftThumb_end"))
+    before = solid.distance(loose.positions)
+    assert before[names.index("Hips")] > 1.0 and before[thumb] > 1.0 and before[tip] > 1.0
+    assert loose.diagnostics["joints_moved_inside"] == 0
+    assert np.all(solid.distance(rig.positions) <= 1.0)
+    assert rig.diagnostics["chain_joints_moved_inside"] >= 1
+    assert rig.diagnostics["carried_joints_moved_inside"] >= 2
+    assert rig.diagnostics["joints_moved_inside"] == (
+        rig.diagnostics["chain_joints_moved_inside"] + rig.diagnostics["carried_joints_moved_inside"]
+    )
+    # The thumb moved back along its bone: same direction from the hand, shorter.
+    loose_bone = loose.positions[thumb] - loose.positions[hand]
+    bone = rig.positions[thumb] - rig.positions[hand]
+    assert np.linalg.norm(bone) < np.linalg.norm(loose_bone)
+    assert bone @ loose_bone / np.linalg.norm(bone) / np.linalg.norm(loose_bone) == pytest.approx(1.0)
