@@ -286,9 +286,10 @@ def _add_rig_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limb-joint", nargs="+", metavar="TAG=NAME", help="logic joint for a limb tag, e.g. head=Head")
     p.add_argument(
         "--joint-placement",
-        choices=("refined", "arclength"),
+        choices=("refined", "arclength", "paper"),
         default="refined",
-        help="refined: move joints to the body's evidence (bends, thickness); arclength: the paper's method",
+        help="refined: move joints to the body's evidence (bends, thickness); arclength: arc length per chain "
+        "split at the chest; paper: the paper's arc length from the root to each end",
     )
     p.add_argument("--influences", type=int, default=4, help="joints per vertex in the skin weights")
     p.add_argument("--frames", default=None, metavar="FIRST:STOP", help="source frames to retarget (stop exclusive)")

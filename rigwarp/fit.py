@@ -23,9 +23,26 @@ The stages, in the order :func:`fit` runs them:
    the global scale, rather than their fractions of the whole chest -> hand path (whose start,
    from the chest joint up to the clavicle, has no counterpart in the curve); then each inner joint
    moves to nearby evidence of a joint (:func:`rigwarp.placement.refine_fractions`).
-4. Joint orientations (see :func:`fit` for the convention), and the joints off the five chains
+   With ``joint_placement="paper"`` the placement is exactly the paper's: nothing is cut at the
+   chest. Each limb's chain is the logic joints from the hips joint to that limb's end, its curve
+   the tree path from the hip node to the limb's end node, and each joint goes to its normalized
+   arc length of the hips -> end chain at the same normalized arc length of the hip -> end path.
+   The spine, chest and neck joints lie on the head chain and on both arm chains; each segment's
+   fractions are measured from the root, and a shared joint takes the position of the first chain
+   of :data:`LIMBS` that contains it, so the head chain (hips -> head end) places the spine. The
+   legs share only the hips joint, at the hip node in every chain.
+4. Every joint inside the body: a chain joint farther than
+   :data:`rigwarp.placement.INSIDE_TOLERANCE` (one voxel) from the solid is pulled back along the
+   line toward the nearest point of its chain's curve until it is inside
+   (:func:`rigwarp.placement.pull_inside`). A refined shoulder is moved beside the torso only where
+   that point lies in the body (:func:`rigwarp.placement.shoulder_on_torso`).
+5. Joint orientations (see :func:`fit` for the convention), and the joints off the five chains
    (fingers, toes, jaw, eyes, extra roots) carried rigidly with their parent, scaled by their
-   limb's scale.
+   limb's scale. A carried joint that falls off the solid (a thumb beside a thin hand) then moves
+   back along its bone toward its parent to the first point inside, its descendants with it; the
+   bone keeps its direction, so the carried rotation stays valid. Joints above the hips (a
+   reference root at the floor) carry no body part and keep their place. :attr:`Rig.diagnostics`
+   counts the joints moved inside.
 """
 
 from __future__ import annotations
@@ -123,13 +140,18 @@ def fit(
             those limbs and labels the rest.
         limb_joints: Overrides of the logic skeleton's limb joints by name (see
             :func:`rigwarp.limb_tags.find_limb_joints`).
-        joint_placement: ``"arclength"`` places joints at their normalized arc length (the
-            paper); ``"refined"`` corrects the hip point and the hips joint, measures arm joints
-            from the hand and moves each inner joint of a limb to the geometric evidence of a joint
-            near it (see the module docstring and :mod:`rigwarp.placement`).
+        joint_placement: One of :data:`JOINT_PLACEMENTS`. ``"paper"`` places each joint at its
+            normalized arc length from the root along each limb's root -> end path (the paper);
+            ``"arclength"`` does the same per chain, cut at the hips and the chest; ``"refined"``
+            corrects the hip point and the hips joint, measures arm joints from the hand and moves
+            each inner joint of a limb to the geometric evidence of a joint near it (see the module
+            docstring and :mod:`rigwarp.placement`). Under every placement, joints are kept within
+            one voxel of the solid (module docstring, step 4), unless the solid is empty.
 
     Returns:
-        The rig in mesh units, joints in the logic skeleton's order.
+        The rig in mesh units, joints in the logic skeleton's order. ``rig.diagnostics`` holds
+        ``chain_joints_moved_inside``, ``carried_joints_moved_inside`` and their sum
+        ``joints_moved_inside``: joints placed farther than one voxel from the solid and moved in.
 
     Raises:
         InputError: For bad limb picks or limb joint names.
@@ -170,8 +192,8 @@ def fit(
         # One chain per limb from the hips joint, on the tree path from the hip node (see the module docstring).
         chains = {tag: _path_up(logic.parents, tags.ends[tag], tags.hips) for tag in LIMBS}
         paths = {tag: geometric.path(hip, limb_nodes[tag]) for tag in LIMBS}
-    elif _spine_share(geometric.path_length(paths["spine"]), geometric.path_length(paths["head"])) < 0.25 * _spine_share(
-        _chain_length(rest_positions, chains["spine"]), _chain_length(rest_positions, chains["head"])
+    elif _spine_share(geometric.path_length(paths["spine"]), geometric.path_length(paths["head"])) < 0.25 * (
+        _spine_share(_chain_length(rest_positions, chains["spine"]), _chain_length(rest_positions, chains["head"]))
     ):
         # The geometric spine is too short for the logic one: spread spine and head joints along hip -> head.
         chains["head"] = chains["spine"][:-1] + chains["head"]
@@ -269,7 +291,8 @@ def _place_fused_shoulders(
 
     The shoulder is the arm chain's joint two above the hand joint (upper arm, elbow, hand); its
     level along the torso's joints (hips -> head end) and its distance from them come from the
-    logic rest pose (:func:`rigwarp.placement.shoulder_on_torso`). Joints between the chest joint
+    logic rest pose (:func:`rigwarp.placement.shoulder_on_torso`); it moves only where that point
+    lies in the ``solid``. Joints between the chest joint
     and a moved shoulder (a clavicle) are spread on the straight line between them by their logic
     fractions.
     """
@@ -283,7 +306,7 @@ def _place_fused_shoulders(
         k = arm.index(hand) - 2
         level, offset = _project_on_polyline(rest_torso, rest_positions[arm[k]])
         moved = shoulder_on_torso(
-            positions[torso], level, offset * global_scale, positions[arm[k + 1]], positions[arm[k]]
+            positions[torso], level, offset * global_scale, positions[arm[k + 1]], positions[arm[k]], solid=solid
         )
         if np.allclose(moved, positions[arm[k]]):
             continue

@@ -282,7 +282,7 @@ STAR_ENDS = {
 
 
 def test_fit_paper_places_joints_at_their_fraction_of_the_root_to_end_segment():
-    """Put each joint at its hips -> end normalized arc length on the straight hip -> end path; shared joints by the head."""
+    """Put each joint at its hips -> end fraction of the straight hip -> end path; the head chain places shared ones."""
     geometric, tips = build_geometric({name: [HIP, end] for name, end in STAR_ENDS.items()}, HIP)
     rig = fit(logic_skeleton(), geometric, limbs=_limbs(tips), joint_placement="paper")
     hip = np.asarray(HIP)
@@ -381,3 +381,69 @@ def test_fit_moves_joints_outside_a_thin_solid_inside():
     bone = rig.positions[thumb] - rig.positions[hand]
     assert np.linalg.norm(bone) < np.linalg.norm(loose_bone)
     assert bone @ loose_bone / np.linalg.norm(bone) / np.linalg.norm(loose_bone) == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def demo_skeleton():
+    from rigwarp.pipeline import extract_skeleton
+    from rigwarp.scenes.mannequin import build_mannequin
+
+    return extract_skeleton(build_mannequin(pose="demo").mesh, device="cpu")
+
+
+@pytest.mark.parametrize("placement", ["refined", "arclength", "paper"])
+def test_fit_keeps_every_joint_of_the_demo_rig_inside_the_body(demo_skeleton, placement):
+    """Leave no joint of the demo BVH, chain or carried, farther than one voxel from the mannequin's solid."""
+    from rigwarp.placement import SolidDistance
+    from rigwarp.scenes.mannequin import DEMO_BVH_PATH, load_demo_limbs
+    from rigwarp.skeleton_io import read_bvh
+
+    rig = fit(read_bvh(DEMO_BVH_PATH), demo_skeleton, limbs=load_demo_limbs(), joint_placement=placement)
+    distance = SolidDistance(demo_skeleton.solid).distance(rig.positions)
+    assert distance.max() <= 1.0, rig.joint_names[int(np.argmax(distance))]
+
+
+@pytest.fixture(scope="module")
+def cesiumman_skeleton():
+    from tests.conftest import SHARED_DATA
+
+    path = SHARED_DATA / "characters" / "khronos" / "CesiumMan.glb"
+    if not path.is_file():
+        pytest.skip(f"shared test data not found at {path}")
+    from rigwarp.mesh_io import load_mesh
+    from rigwarp.pipeline import extract_skeleton
+
+    mesh = load_mesh(path)
+    return mesh, extract_skeleton(mesh, device="cpu")
+
+
+def _extreme_picks(mesh) -> dict[str, np.ndarray]:
+    """Limb picks of a Y-up character facing +Z: top vertex, outermost vertex per side, foremost low one per side."""
+    v = mesh.vertices
+    low = v[:, 1] < v[:, 1].min() + 0.1 * np.ptp(v[:, 1])
+    return {
+        "head": v[np.argmax(v[:, 1])],
+        "left_hand": v[np.argmax(v[:, 0])],
+        "right_hand": v[np.argmin(v[:, 0])],
+        "left_foot": v[low & (v[:, 0] > 0)][np.argmax(v[low & (v[:, 0] > 0), 2])],
+        "right_foot": v[low & (v[:, 0] < 0)][np.argmax(v[low & (v[:, 0] < 0), 2])],
+    }
+
+
+@pytest.mark.parametrize("bvh", ["misc/test_mocapbank.bvh", "cmu/01_01.bvh", "makehuman/walk1.bvh"])
+@pytest.mark.parametrize("placement", ["refined", "arclength", "paper"])
+def test_fit_keeps_every_joint_of_cesiumman_inside_the_body(cesiumman_skeleton, bvh, placement):
+    """Leave no joint of a foreign skeleton on CesiumMan (big head, short torso) off the solid, shoulders included."""
+    from rigwarp.placement import SolidDistance
+    from rigwarp.skeleton_io import read_bvh
+    from tests.conftest import SHARED_DATA
+
+    mesh, geometric = cesiumman_skeleton
+    logic = read_bvh(SHARED_DATA / "bvh" / bvh)
+    rig = fit(logic, geometric, limbs=_extreme_picks(mesh), joint_placement=placement)
+    distance = SolidDistance(geometric.solid).distance(rig.positions)
+    assert distance.max() <= 1.0, rig.joint_names[int(np.argmax(distance))]
+    if placement == "refined":
+        # The arms leave the torso at the shoulders: the logic skeleton's shoulder level (in the neck of
+        # this big-headed body) must not pull them off the body, so the chain joints need no clamping.
+        assert rig.diagnostics["chain_joints_moved_inside"] == 0

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from rigwarp.placement import HIP_DROP, fused_legs_shift, hips_below_node, refine_fractions
+from rigwarp.types import VoxelGrid
 
 VOXEL = 0.25
 
@@ -170,3 +171,55 @@ def test_shoulder_on_torso_keeps_a_shoulder_near_its_level():
     for curve_shoulder in ([0.3, 1.45, 0.0], [0.3, 1.8, 0.0]):
         kept = shoulder_on_torso(torso, 0.75, 0.3, np.array([0.5, 1.0, 0.0]), np.array(curve_shoulder))
         assert np.allclose(kept, curve_shoulder)
+
+
+def _plate(thickness: int = 1) -> VoxelGrid:
+    """A 20 x ``thickness`` x 20 plate of object voxels at y = 10 in a 20^3 grid of voxel 0.1 at the origin."""
+    occupancy = np.zeros((20, 20, 20), np.uint8)
+    occupancy[:, 10 : 10 + thickness, :] = 1
+    return VoxelGrid(occupancy, np.zeros(3), 0.1)
+
+
+def test_solid_distance_is_zero_inside_and_exact_outside():
+    """Give 0 for points in object voxels and the distance to the nearest object voxel centre elsewhere."""
+    from rigwarp.placement import SolidDistance
+
+    solid = SolidDistance(_plate())
+    assert np.array_equal(solid.distance(np.array([[0.55, 1.05, 0.55], [1.2, 1.01, 0.3]])), [0.0, 0.0])
+    # 0.5 above the plate's centre plane, straight above a voxel centre: 5 voxels.
+    assert solid.distance(np.array([0.55, 1.55, 0.55]))[0] == pytest.approx(5.0)
+    assert not solid.inside(np.array([[5.0, 1.05, 0.5]]))[0]  # outside the grid
+    # Far from a single voxel (beyond the first search cubes): the exact distance still.
+    occupancy = np.zeros((40, 40, 40), np.uint8)
+    occupancy[3, 5, 7] = 1
+    lone = SolidDistance(VoxelGrid(occupancy, np.zeros(3), 0.1))
+    assert lone.distance(np.array([3.85, 3.55, 3.75]))[0] == pytest.approx(np.linalg.norm([35, 30, 30]))
+
+
+def test_pull_inside_stops_at_the_first_inside_point_toward_the_target():
+    """Walk a point above a thin plate toward a point below it and stop on entering the plate."""
+    from rigwarp.placement import SolidDistance, pull_inside
+
+    solid = SolidDistance(_plate())
+    point = pull_inside(np.array([0.55, 1.6, 0.55]), np.array([0.55, 0.4, 0.55]), solid)
+    assert solid.inside(point[None])[0]
+    assert point[1] == pytest.approx(1.1, abs=0.05)  # the plate's top face, within half a voxel
+    # A target that is itself outside, beside the plate: the nearest object voxel's centre.
+    fallback = pull_inside(np.array([0.55, 1.6, 0.55]), np.array([0.55, 1.5, 0.55]), solid)
+    assert np.allclose(fallback, (0.55, 1.05, 0.55))
+
+
+def test_shoulder_on_torso_keeps_the_curve_shoulder_where_the_torso_side_is_off_the_body():
+    """Keep the curve's shoulder where the point beside the torso at the logic level is off the solid (a neck)."""
+    from rigwarp.placement import SolidDistance, shoulder_on_torso
+
+    torso = np.array([[1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [1.0, 2.0, 1.0]])
+    occupancy = np.zeros((20, 22, 20), np.uint8)
+    occupancy[9:11, 0:20, 9:11] = 1  # a thin column: nothing beside the torso line
+    occupancy[9:14, 4:8, 9:11] = 1  # where the arm leaves it, low
+    thin = SolidDistance(VoxelGrid(occupancy, np.zeros(3), 0.1))
+    elbow, curve_shoulder = np.array([1.5, 1.0, 1.0]), np.array([1.2, 0.6, 1.0])
+    assert np.allclose(shoulder_on_torso(torso, 0.75, 0.3, elbow, curve_shoulder, solid=thin), curve_shoulder)
+    occupancy[9:15, 12:17, 9:11] = 1  # a torso wide at the shoulder level: the arm is fused there
+    wide = SolidDistance(VoxelGrid(occupancy, np.zeros(3), 0.1))
+    assert np.allclose(shoulder_on_torso(torso, 0.75, 0.3, elbow, curve_shoulder, solid=wide), [1.3, 1.5, 1.0])
