@@ -156,7 +156,7 @@ def rig(
         limbs: End-node id or point [mesh units] for head, left_hand, right_hand, left_foot,
             right_foot; ``"auto"`` (or a partial mapping) labels the missing ones automatically.
         limb_joints: Logic joint names overriding the automatic limb tags.
-        joint_placement: ``"refined"`` (default) or ``"arclength"`` (the paper); see :func:`rigwarp.fit.fit`.
+        joint_placement: ``"refined"`` (default), ``"arclength"`` or ``"paper"``; see :func:`rigwarp.fit.fit`.
         voxel_size, voxel_length, max_voxels, device: As for :func:`extract_skeleton`.
     """
     mesh = _as_mesh(mesh)

@@ -288,13 +288,16 @@ def shoulder_on_torso(
     :data:`SHOULDER_DROP` of ``offset``, the shoulder goes to the torso line's point at ``level``,
     moved ``offset`` toward the elbow, perpendicular to the torso line.
 
-    That point is trusted only where it lies in the body (within :data:`INSIDE_TOLERANCE` of the
-    ``solid``): an arm fused with the torso widens the body at the shoulder level, so a shoulder
-    beside the torso there is inside it. A point off the body means the body's proportions are not
-    the logic skeleton's (a big head or a long neck puts the logic level in the neck, as on
-    CesiumMan; a slim torso is narrower than the scaled offset): then the curve's shoulder, where
-    the arm really leaves the torso, stays. (Before this check, 61 of 322 rigged cases put a
-    shoulder 2 to 11 voxels outside the body.)
+    That point is taken as it is only where it lies in the body (within :data:`INSIDE_TOLERANCE`
+    of the ``solid``): an arm fused with the torso widens the body at the shoulder level, so a
+    shoulder beside the torso there is inside it. A point off the body means the body's
+    proportions are not the logic skeleton's (a big head or a long neck puts the logic level in the
+    neck, as on CesiumMan; a slim torso is narrower than the scaled offset). The logic skeleton
+    still says roughly where, and the arm's curve where the arm really leaves the torso: the
+    shoulder goes to the first point inside on the line from the point beside the torso to the
+    curve's shoulder (:func:`pull_inside`). (Without this, 61 of the 322 rigged cases of issue 24
+    put a shoulder 2 to 11 voxels outside the body; on the benchmark this choice scored better than
+    keeping the curve's shoulder or pulling the point toward the torso line.)
 
     Args:
         torso [mesh units]: Fitted joints from the hips up the spine to the head end, shape (n, 3).
@@ -327,10 +330,8 @@ def shoulder_on_torso(
     moved = point + offset * side / norm
     if solid is None or solid.empty or solid.distance(moved)[0] <= INSIDE_TOLERANCE:
         return moved
-    import os
-    if os.environ.get("SHOULDER_MODE") == "pull":
-        return pull_inside(moved, point, solid)
-    return curve_shoulder.copy()
+    # Off the body: the first body point on the way to where the arm's curve really leaves the torso.
+    return pull_inside(moved, curve_shoulder, solid)
 
 
 INSIDE_TOLERANCE = 1.0
@@ -371,23 +372,30 @@ class SolidDistance:
         return within & self._occupancy[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
 
     def nearest_object_voxel(self, points: np.ndarray) -> np.ndarray:
-        """Centre [mesh units] (N, 3) of the object voxel nearest the voxel of each point (N, 3).
+        """Centre [mesh units] (N, 3) of the object voxel nearest each point (N, 3).
 
-        Ties go to the first in (i, j, k) order. Raises ValueError if the solid is empty.
+        A cube of half-width ``r`` voxels around the point's voxel holds every centre nearer than
+        ``r + 0.5`` voxels, so a nearest one found within that is the nearest of all. Ties go to
+        the first in (i, j, k) order. Raises ValueError if the solid is empty.
         """
         if self.empty:
             raise ValueError("the solid has no object voxels")
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         shape = np.array(self._occupancy.shape)
-        out = np.empty((len(np.asarray(points).reshape(-1, 3)), 3), dtype=np.int64)
-        for n, ijk in enumerate(self._padded_indices(points)):
+        # Padded voxel coordinates: voxel (i, j, k) of the padded grid spans [ijk, ijk + 1).
+        local = (points - self.solid.origin) / self.solid.voxel_size + 1.0
+        out = np.empty((len(points), 3), dtype=np.int64)
+        for n, (q, ijk) in enumerate(zip(local, self._padded_indices(points), strict=True)):
+            in_grid = bool(np.all((q >= 0) & (q < shape)))
             r = 4
             while True:
                 low, high = np.maximum(ijk - r, 0), np.minimum(ijk + r + 1, shape)
                 found = np.argwhere(self._occupancy[low[0] : high[0], low[1] : high[1], low[2] : high[2]]) + low
+                whole = bool((low == 0).all() and (high == shape).all())
                 if len(found):
-                    squared = ((found - ijk) ** 2).sum(axis=1)
+                    squared = ((found + 0.5 - q) ** 2).sum(axis=1)
                     best = int(np.argmin(squared))
-                    if squared[best] <= r * r or (low == 0).all() and (high == shape).all():
+                    if whole or (in_grid and squared[best] <= (r + 0.5) ** 2):
                         out[n] = found[best] - 1
                         break
                 r *= 2

@@ -209,8 +209,8 @@ def test_pull_inside_stops_at_the_first_inside_point_toward_the_target():
     assert np.allclose(fallback, (0.55, 1.05, 0.55))
 
 
-def test_shoulder_on_torso_keeps_the_curve_shoulder_where_the_torso_side_is_off_the_body():
-    """Keep the curve's shoulder where the point beside the torso at the logic level is off the solid (a neck)."""
+def test_shoulder_on_torso_pulls_a_shoulder_off_the_body_toward_the_curve_shoulder():
+    """Move a shoulder beside the torso that is off the solid (a neck) toward the curve's, to the body's edge."""
     from rigwarp.placement import SolidDistance, shoulder_on_torso
 
     torso = np.array([[1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [1.0, 2.0, 1.0]])
@@ -219,7 +219,11 @@ def test_shoulder_on_torso_keeps_the_curve_shoulder_where_the_torso_side_is_off_
     occupancy[9:14, 4:8, 9:11] = 1  # where the arm leaves it, low
     thin = SolidDistance(VoxelGrid(occupancy, np.zeros(3), 0.1))
     elbow, curve_shoulder = np.array([1.5, 1.0, 1.0]), np.array([1.2, 0.6, 1.0])
-    assert np.allclose(shoulder_on_torso(torso, 0.75, 0.3, elbow, curve_shoulder, solid=thin), curve_shoulder)
+    pulled = shoulder_on_torso(torso, 0.75, 0.3, elbow, curve_shoulder, solid=thin)
+    # On the segment (1.3, 1.5) -> (1.2, 0.6), half a voxel into the arm's block (top face y = 0.8).
+    assert thin.inside(pulled[None])[0]
+    assert 0.75 < pulled[1] < 0.8
+    assert np.allclose(pulled, [1.3 - 0.1 * (1.5 - pulled[1]) / 0.9, pulled[1], 1.0])
     occupancy[9:15, 12:17, 9:11] = 1  # a torso wide at the shoulder level: the arm is fused there
     wide = SolidDistance(VoxelGrid(occupancy, np.zeros(3), 0.1))
     assert np.allclose(shoulder_on_torso(torso, 0.75, 0.3, elbow, curve_shoulder, solid=wide), [1.3, 1.5, 1.0])
