@@ -37,19 +37,24 @@ from __future__ import annotations
 import numpy as np
 
 from .polyline import arc_lengths, at_arc_length
+from .types import VoxelGrid
 
 __all__ = [
     "BEND_MIN_DEGREES",
     "BEND_SCALE",
     "FUSED_LEGS_RATIO",
     "HIP_DROP",
+    "INSIDE_TOLERANCE",
     "PELVIS_DIP",
     "PELVIS_RISE",
     "SHOULDER_DROP",
+    "SolidDistance",
     "THICKNESS_MIN_DIP",
     "WINDOW",
     "fused_legs_shift",
     "hips_below_node",
+    "nearest_on_polyline",
+    "pull_inside",
     "refine_fractions",
     "shoulder_on_torso",
 ]
@@ -270,6 +275,8 @@ def shoulder_on_torso(
     offset: float,
     elbow: np.ndarray,
     curve_shoulder: np.ndarray,
+    *,
+    solid: SolidDistance | None = None,
 ) -> np.ndarray:
     """Shoulder joint [mesh units] (3,): the one on the arm's curve, or one beside the torso where the arm is fused.
 
@@ -281,12 +288,24 @@ def shoulder_on_torso(
     :data:`SHOULDER_DROP` of ``offset``, the shoulder goes to the torso line's point at ``level``,
     moved ``offset`` toward the elbow, perpendicular to the torso line.
 
+    That point is taken as it is only where it lies in the body (within :data:`INSIDE_TOLERANCE`
+    of the ``solid``): an arm fused with the torso widens the body at the shoulder level, so a
+    shoulder beside the torso there is inside it. A point off the body means the body's
+    proportions are not the logic skeleton's (a big head or a long neck puts the logic level in the
+    neck, as on CesiumMan; a slim torso is narrower than the scaled offset). The logic skeleton
+    still says roughly where, and the arm's curve where the arm really leaves the torso: the
+    shoulder goes to the first point inside on the line from the point beside the torso to the
+    curve's shoulder (:func:`pull_inside`). (Without this, 61 of the 322 rigged cases of issue 24
+    put a shoulder 2 to 11 voxels outside the body; on the benchmark this choice scored better than
+    keeping the curve's shoulder or pulling the point toward the torso line.)
+
     Args:
         torso [mesh units]: Fitted joints from the hips up the spine to the head end, shape (n, 3).
         level: Arc-length fraction of the torso line at the shoulder's height in the logic skeleton.
         offset [mesh units]: The shoulder's distance from the torso line in the logic skeleton, scaled.
         elbow [mesh units]: The fitted elbow, shape (3,).
         curve_shoulder [mesh units]: The shoulder placed on the arm's curve, shape (3,).
+        solid: The body's solid; ``None`` (or an empty solid) skips the inside check.
 
     Returns:
         The shoulder position, shape (3,).
@@ -306,4 +325,120 @@ def shoulder_on_torso(
     side = np.asarray(elbow, dtype=np.float64) - point
     side -= (side @ tangent) * tangent
     norm = np.linalg.norm(side)
-    return point + offset * side / norm if norm > 0 else curve_shoulder.copy()
+    if norm <= 0:
+        return curve_shoulder.copy()
+    moved = point + offset * side / norm
+    if solid is None or solid.empty or solid.distance(moved)[0] <= INSIDE_TOLERANCE:
+        return moved
+    # Off the body: the first body point on the way to where the arm's curve really leaves the torso.
+    return pull_inside(moved, curve_shoulder, solid)
+
+
+INSIDE_TOLERANCE = 1.0
+"""Farthest a joint may lie from the solid [voxels] (from the centre of the nearest object voxel) before it is moved."""
+
+
+class SolidDistance:
+    """Distance from points to a solid grid's object voxels, searched only around the points that need it.
+
+    Most joints lie in object voxels, which a lookup answers. For a point in an empty voxel the
+    nearest object voxel is searched in a cube of growing half-width ``r`` around it (4, 8, 16...
+    voxels), accepted once it lies within ``r`` (so nothing outside the cube can be nearer): exact,
+    and a few microseconds for joints a few voxels out, where a whole-grid
+    ``scipy.ndimage.distance_transform_edt`` with indices takes 0.3 to 0.8 s at 0.65 % voxels on
+    the benchmark machine, twenty times a whole fit.
+
+    Args:
+        solid: The voxelized mesh (:class:`rigwarp.types.VoxelGrid`, voxel (i, j, k) centred at
+            ``origin + (ijk + 0.5) * voxel_size``).
+    """
+
+    def __init__(self, solid: VoxelGrid):
+        self.solid = solid
+        self._occupancy = np.pad(np.asarray(solid.occupancy) != 0, 1)
+        self.empty = not self._occupancy.any()
+
+    def _padded_indices(self, points: np.ndarray) -> np.ndarray:
+        """Padded-grid indices (N, 3) of the voxels holding ``points`` (N, 3), clamped to the grid."""
+        ijk = self.solid.indices(np.asarray(points, dtype=np.float64).reshape(-1, 3)) + 1
+        return np.clip(ijk, 0, np.array(self._occupancy.shape) - 1)
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point (N, 3) [mesh units] lies in an object voxel, shape (N,), bool."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        ijk = self.solid.indices(points) + 1
+        within = np.all((ijk >= 0) & (ijk < np.array(self._occupancy.shape)), axis=1)
+        ijk = self._padded_indices(points)
+        return within & self._occupancy[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+
+    def nearest_object_voxel(self, points: np.ndarray) -> np.ndarray:
+        """Centre [mesh units] (N, 3) of the object voxel nearest each point (N, 3).
+
+        A cube of half-width ``r`` voxels around the point's voxel holds every centre nearer than
+        ``r + 0.5`` voxels, so a nearest one found within that is the nearest of all. Ties go to
+        the first in (i, j, k) order. Raises ValueError if the solid is empty.
+        """
+        if self.empty:
+            raise ValueError("the solid has no object voxels")
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        shape = np.array(self._occupancy.shape)
+        # Padded voxel coordinates: voxel (i, j, k) of the padded grid spans [ijk, ijk + 1).
+        local = (points - self.solid.origin) / self.solid.voxel_size + 1.0
+        out = np.empty((len(points), 3), dtype=np.int64)
+        for n, (q, ijk) in enumerate(zip(local, self._padded_indices(points), strict=True)):
+            in_grid = bool(np.all((q >= 0) & (q < shape)))
+            r = 4
+            while True:
+                low, high = np.maximum(ijk - r, 0), np.minimum(ijk + r + 1, shape)
+                found = np.argwhere(self._occupancy[low[0] : high[0], low[1] : high[1], low[2] : high[2]]) + low
+                whole = bool((low == 0).all() and (high == shape).all())
+                if len(found):
+                    squared = ((found + 0.5 - q) ** 2).sum(axis=1)
+                    best = int(np.argmin(squared))
+                    if whole or (in_grid and squared[best] <= (r + 0.5) ** 2):
+                        out[n] = found[best] - 1
+                        break
+                r *= 2
+        return self.solid.centers(out)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance [voxels] (N,) from each point (N, 3) to the nearest object voxel's centre; 0 inside one."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.zeros(len(points))
+        outside = ~self.inside(points)
+        if outside.any() and not self.empty:
+            near = self.nearest_object_voxel(points[outside])
+            out[outside] = np.linalg.norm(points[outside] - near, axis=1) / self.solid.voxel_size
+        elif outside.any():
+            out[outside] = np.inf
+        return out
+
+
+def pull_inside(point: np.ndarray, toward: np.ndarray, solid: SolidDistance) -> np.ndarray:
+    """First point [mesh units] (3,) inside the solid on the segment from ``point`` to ``toward`` (3,).
+
+    The segment is sampled every half voxel from ``point``; the first sample in an object voxel is
+    returned. Where none is (``toward`` itself lies outside), the centre of the object voxel nearest
+    ``point`` is. The joint so moves as little as the line allows, and keeps its direction from
+    ``toward`` (its parent, or the nearest point of its curve).
+    """
+    point = np.asarray(point, dtype=np.float64)
+    toward = np.asarray(toward, dtype=np.float64)
+    length = float(np.linalg.norm(toward - point))
+    count = max(2, int(np.ceil(2.0 * length / solid.solid.voxel_size)) + 1)
+    samples = point + np.linspace(0.0, 1.0, count)[:, None] * (toward - point)
+    inside = solid.inside(samples)
+    if inside.any():
+        return samples[int(np.argmax(inside))]
+    return solid.nearest_object_voxel(point[None])[0]
+
+
+def nearest_on_polyline(polyline: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """The point [mesh units] (3,) of ``polyline`` (n, 3) nearest ``point`` (3,)."""
+    polyline = np.asarray(polyline, dtype=np.float64)
+    if len(polyline) < 2:
+        return polyline[0].copy()
+    a, ab = polyline[:-1], np.diff(polyline, axis=0)
+    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-24), 0.0, 1.0)
+    nearest = a + t[:, None] * ab
+    return nearest[int(np.argmin(np.linalg.norm(nearest - point, axis=1)))]
