@@ -201,7 +201,7 @@ def fit(
         chains["spine"], paths["spine"] = chains["spine"][:1], paths["spine"][:1]
     curves = {name: (geometric.positions[nodes], geometric.thickness[nodes]) for name, nodes in paths.items()}
     if joint_placement == "refined" and len(chains["spine"]) > 1:
-        _raise_fused_hip(curves, chains, rest_positions, geometric.voxel_size)
+        _raise_fused_hip(curves, chains, rest_positions, geometric.voxel_length)
         _raise_fused_chest(curves, chains, rest_positions)
         spine, spine_thickness = curves["spine"]
         hips_position = hips_below_node(spine, float(spine_thickness[0]))
@@ -222,7 +222,9 @@ def fit(
         if joint_placement == "refined" and name in _FROM_END_CHAINS and geo_length > 0:
             fractions = _fractions_from_end(fractions, logic_length * global_scale, geo_length)
         if joint_placement == "refined":
-            fractions = refine_fractions(polyline, thickness, fractions, chain=name, voxel_size=geometric.voxel_size)
+            fractions = refine_fractions(
+                polyline, thickness, fractions, chain=name, voxel_length=geometric.voxel_length
+            )
         points = _points_at_fractions(polyline, fractions)
         for joint, point in zip(chain, points, strict=True):
             if np.isnan(positions[joint, 0]):  # the first chain to reach a shared joint places it
@@ -424,7 +426,9 @@ def _raise_fused_chest(curves: dict, chains: dict[str, list[int]], rest_position
         curves[tag] = (np.vstack([trunk[::-1], arm]), np.concatenate([trunk_thickness[::-1], arm_thickness]))
 
 
-def _raise_fused_hip(curves: dict, chains: dict[str, list[int]], rest_positions: np.ndarray, voxel_size: float) -> None:
+def _raise_fused_hip(
+    curves: dict, chains: dict[str, list[int]], rest_positions: np.ndarray, voxel_length: float
+) -> None:
     """Where the thighs are fused, move the hip point up the spine (``curves`` edited in place).
 
     The spine curve loses its first ``s`` of arc length (:func:`rigwarp.placement.fused_legs_shift`)
@@ -437,7 +441,7 @@ def _raise_fused_hip(curves: dict, chains: dict[str, list[int]], rest_positions:
     legs = np.mean([_polyline_length(curves[t][0]) for t in ("left_foot", "right_foot")])
     upper = spine_length + _polyline_length(curves["head"][0])
     ratio = logic_legs / logic_upper if logic_upper > 0 else 0.0
-    shift = fused_legs_shift(spine, spine_thickness, legs, upper, ratio, voxel_size=voxel_size)
+    shift = fused_legs_shift(spine, spine_thickness, legs, upper, ratio, voxel_length=voxel_length)
     if not 0.0 < shift < 0.5 * spine_length:
         return
     cut, point, point_thickness = _point_at_length(spine, spine_thickness, shift)

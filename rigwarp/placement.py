@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
 from .polyline import arc_lengths, at_arc_length
 from .types import VoxelGrid
 
@@ -48,9 +49,9 @@ __all__ = [
     "PELVIS_DIP",
     "PELVIS_RISE",
     "SHOULDER_DROP",
-    "SolidDistance",
     "THICKNESS_MIN_DIP",
     "WINDOW",
+    "SolidDistance",
     "fused_legs_shift",
     "hips_below_node",
     "nearest_on_polyline",
@@ -73,7 +74,7 @@ THICKNESS_MIN_DIP = 0.08
 
 
 def refine_fractions(
-    polyline: np.ndarray, thickness: np.ndarray, fractions: np.ndarray, *, chain: str, voxel_size: float
+    polyline: np.ndarray, thickness: np.ndarray, fractions: np.ndarray, *, chain: str, voxel_length: float
 ) -> np.ndarray:
     """Refined normalized positions (k,) of a chain's joints along its geometric path.
 
@@ -83,38 +84,38 @@ def refine_fractions(
         fractions: Arc-length fractions 0..1 of the chain's joints, shape (k,), non-decreasing, first 0, last 1.
         chain: ``"spine"``, ``"head"``, ``"left_hand"``, ``"right_hand"``, ``"left_foot"``, ``"right_foot"``
             (the same rules serve every chain; kept for diagnostics and chain-specific tuning).
-        voxel_size [mesh units]: Voxel edge of the extraction; must be > 0.
+        voxel_length [mesh units]: Voxel edge of the extraction; must be > 0.
 
     Returns:
         Fractions of the same shape, non-decreasing, first and last unchanged; each inner joint either
         kept or moved within its window to a bend or a thickness minimum (see the module docstring).
 
     Raises:
-        ValueError: If the shapes disagree or ``voxel_size`` is not positive.
+        InputError: If the shapes disagree or ``voxel_length`` is not positive.
     """
     polyline = np.asarray(polyline, dtype=np.float64)
     thickness = np.asarray(thickness, dtype=np.float64)
     out = np.asarray(fractions, dtype=np.float64).copy()
     if polyline.ndim != 2 or polyline.shape[1] != 3:
-        raise ValueError(f"polyline must have shape (n, 3), got {polyline.shape}")
+        raise InputError(f"polyline must have shape (n, 3), got {polyline.shape}")
     if thickness.shape != (len(polyline),):
-        raise ValueError(f"thickness must have shape ({len(polyline)},), got {thickness.shape}")
-    if not voxel_size > 0:
-        raise ValueError(f"voxel_size must be positive, got {voxel_size}")
+        raise InputError(f"thickness must have shape ({len(polyline)},), got {thickness.shape}")
+    if not voxel_length > 0:
+        raise InputError(f"voxel_length must be positive, got {voxel_length}")
     if len(out) < 3 or len(polyline) < 3:
         return out
     along = arc_lengths(polyline)
     length = along[-1]
-    if length < 6 * voxel_size:
+    if length < 6 * voxel_length:
         return out
 
     # Uniform resampling at one voxel, so angles and smoothing are in physical units.
-    count = int(np.ceil(length / voxel_size)) + 1
+    count = int(np.ceil(length / voxel_length)) + 1
     u = np.linspace(0.0, length, count)
     step = u[1] - u[0]
     points = at_arc_length(polyline, along, u)
-    radius = _smooth(np.interp(u, along, thickness), max(1, round(voxel_size / step)))
-    bend = _bend_degrees(points, max(3, round(max(3 * voxel_size, BEND_SCALE * length) / step)))
+    radius = _smooth(np.interp(u, along, thickness), max(1, round(voxel_length / step)))
+    bend = _bend_degrees(points, max(3, round(max(3 * voxel_length, BEND_SCALE * length) / step)))
 
     original = out.copy()
     for k in range(1, len(out) - 1):
@@ -124,14 +125,14 @@ def refine_fractions(
             0.5 * (original[k] - out[k - 1]) * length,
             0.5 * (original[k + 1] - original[k]) * length,
         )
-        if half < 2 * voxel_size:
+        if half < 2 * voxel_length:
             continue
         window = np.flatnonzero(np.abs(u - centre) <= half)
         if len(window) < 5:
             continue
         moved = _bend_peak(bend, window)
         if moved is None:
-            moved = _thickness_minimum(radius, window, voxel_size)
+            moved = _thickness_minimum(radius, window, voxel_length)
         if moved is not None:
             out[k] = u[moved] / length
         out[k] = min(max(out[k], out[k - 1]), original[k + 1])
@@ -168,14 +169,14 @@ def _bend_peak(bend: np.ndarray, window: np.ndarray) -> int | None:
     return int(window[best])
 
 
-def _thickness_minimum(radius: np.ndarray, window: np.ndarray, voxel_size: float) -> int | None:
+def _thickness_minimum(radius: np.ndarray, window: np.ndarray, voxel_length: float) -> int | None:
     """Sample of a clear thickness minimum strictly inside the window, else None."""
     values = radius[window]
     best = int(np.argmin(values))
     if best in (0, len(values) - 1):
         return None
     dip = min(values[:best].max(), values[best + 1 :].max()) - values[best]
-    if dip < max(THICKNESS_MIN_DIP * values[best], 0.5 * voxel_size):
+    if dip < max(THICKNESS_MIN_DIP * values[best], 0.5 * voxel_length):
         return None
     return int(window[best])
 
@@ -200,7 +201,7 @@ def fused_legs_shift(
     upper_length: float,
     logic_ratio: float,
     *,
-    voxel_size: float,
+    voxel_length: float,
 ) -> float:
     """Arc length [mesh units] by which the hip point lies above the hip node where the thighs are fused.
 
@@ -221,7 +222,7 @@ def fused_legs_shift(
         leg_length [mesh units]: Mean geometric path length hip node -> foot end.
         upper_length [mesh units]: Geometric path length hip node -> head end.
         logic_ratio: The logic skeleton's leg chain length over its hips -> head chain length.
-        voxel_size [mesh units]: Voxel edge of the extraction; must be > 0.
+        voxel_length [mesh units]: Voxel edge of the extraction; must be > 0.
 
     Returns:
         The shift ``s`` >= 0 (0 where the thighs are not fused).
@@ -231,13 +232,13 @@ def fused_legs_shift(
     if upper_length <= 0 or logic_ratio <= 0 or leg_length / upper_length >= FUSED_LEGS_RATIO * logic_ratio:
         return 0.0
     shift = (logic_ratio * upper_length - leg_length) / (1.0 + logic_ratio)
-    if len(spine) < 2 or not voxel_size > 0 or spine_thickness[0] <= 0:
+    if len(spine) < 2 or not voxel_length > 0 or spine_thickness[0] <= 0:
         return 0.0
     along = arc_lengths(spine)
-    count = int(min(shift, along[-1]) / voxel_size) + 1
+    count = int(min(shift, along[-1]) / voxel_length) + 1
     if count < 3:
         return 0.0
-    radius = _smooth(np.interp(np.arange(count) * voxel_size, along, spine_thickness), 2)
+    radius = _smooth(np.interp(np.arange(count) * voxel_length, along, spine_thickness), 2)
     peak = int(np.argmax(radius))
     if radius[peak] < (1.0 + PELVIS_RISE) * radius[0] or radius[: peak + 1].min() < (1.0 - PELVIS_DIP) * radius[0]:
         return 0.0
@@ -350,7 +351,7 @@ class SolidDistance:
 
     Args:
         solid: The voxelized mesh (:class:`rigwarp.types.VoxelGrid`, voxel (i, j, k) centred at
-            ``origin + (ijk + 0.5) * voxel_size``).
+            ``origin + (ijk + 0.5) * voxel_length``).
     """
 
     def __init__(self, solid: VoxelGrid):
@@ -383,7 +384,7 @@ class SolidDistance:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         shape = np.array(self._occupancy.shape)
         # Padded voxel coordinates: voxel (i, j, k) of the padded grid spans [ijk, ijk + 1).
-        local = (points - self.solid.origin) / self.solid.voxel_size + 1.0
+        local = (points - self.solid.origin) / self.solid.voxel_length + 1.0
         out = np.empty((len(points), 3), dtype=np.int64)
         for n, (q, ijk) in enumerate(zip(local, self._padded_indices(points), strict=True)):
             in_grid = bool(np.all((q >= 0) & (q < shape)))
@@ -408,7 +409,7 @@ class SolidDistance:
         outside = ~self.inside(points)
         if outside.any() and not self.empty:
             near = self.nearest_object_voxel(points[outside])
-            out[outside] = np.linalg.norm(points[outside] - near, axis=1) / self.solid.voxel_size
+            out[outside] = np.linalg.norm(points[outside] - near, axis=1) / self.solid.voxel_length
         elif outside.any():
             out[outside] = np.inf
         return out
@@ -425,7 +426,7 @@ def pull_inside(point: np.ndarray, toward: np.ndarray, solid: SolidDistance) -> 
     point = np.asarray(point, dtype=np.float64)
     toward = np.asarray(toward, dtype=np.float64)
     length = float(np.linalg.norm(toward - point))
-    count = max(2, int(np.ceil(2.0 * length / solid.solid.voxel_size)) + 1)
+    count = max(2, int(np.ceil(2.0 * length / solid.solid.voxel_length)) + 1)
     samples = point + np.linspace(0.0, 1.0, count)[:, None] * (toward - point)
     inside = solid.inside(samples)
     if inside.any():

@@ -84,7 +84,7 @@ def test_quick_cases_rig_within_bound(quick_cases):
 @pytest.mark.parametrize("label", list(posing.ALL_BVH_FILES))
 def test_every_bvh_retargets_keeping_bone_lengths(shared_data, label):
     """Each motion file's naming is known, and a retargeted frame keeps every bone length of the character."""
-    motions = posing.sample_bvh_frames(3, files={label: posing.ALL_BVH_FILES[label][:2] + (1,)}, data_dir=shared_data)
+    motions = posing.sample_bvh_frames(3, files={label: (*posing.ALL_BVH_FILES[label][:2], 1)}, data_dir=shared_data)
     logic, up, frames = motions[label]
     character = posing.CHARACTER_LOADERS["cesiumman"](shared_data)
     rotations = posing.bvh_pose(character, logic, frames[0], up_axis=up)

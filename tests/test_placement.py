@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from rigwarp.errors import InputError
 from rigwarp.placement import HIP_DROP, fused_legs_shift, hips_below_node, refine_fractions
 from rigwarp.types import VoxelGrid
 
@@ -33,7 +34,7 @@ def test_bend_moves_elbow_to_corner():
     """An L-shaped path pulls an elbow estimate that is off by 8% of the length onto the corner."""
     path = _resampled([(0, 0, 0), (10, 0, 0), (10, 10, 0)])
     out = refine_fractions(
-        path, np.full(len(path), 1.0), np.array([0.0, 0.42, 1.0]), chain="left_hand", voxel_size=VOXEL
+        path, np.full(len(path), 1.0), np.array([0.0, 0.42, 1.0]), chain="left_hand", voxel_length=VOXEL
     )
     assert out[1] == pytest.approx(0.5, abs=VOXEL / 20)
 
@@ -43,7 +44,7 @@ def test_thickness_minimum_moves_knee_on_straight_tube():
     path = _resampled([(0, 0, 0), (0, -20, 0)])
     s = _arc(path) * 20
     thickness = 1.0 - 0.3 * np.exp(-(((s - 12.0) / 0.8) ** 2))
-    out = refine_fractions(path, thickness, np.array([0.0, 0.52, 1.0]), chain="left_foot", voxel_size=VOXEL)
+    out = refine_fractions(path, thickness, np.array([0.0, 0.52, 1.0]), chain="left_foot", voxel_length=VOXEL)
     assert out[1] == pytest.approx(0.6, abs=VOXEL / 20)
 
 
@@ -53,7 +54,7 @@ def test_weak_evidence_keeps_arc_length():
     fractions = np.array([0.0, 0.3, 0.55, 0.8, 1.0])
     s = _arc(path) * 20
     for thickness in (np.full(len(path), 1.0), 1.0 + 0.01 * np.sin(s)):
-        out = refine_fractions(path, thickness, fractions, chain="spine", voxel_size=VOXEL)
+        out = refine_fractions(path, thickness, fractions, chain="spine", voxel_length=VOXEL)
         np.testing.assert_array_equal(out, fractions)
 
 
@@ -61,7 +62,7 @@ def test_evidence_outside_window_is_ignored():
     """A corner far beyond the search window does not move the joint."""
     path = _resampled([(0, 0, 0), (10, 0, 0), (10, 10, 0)])
     fractions = np.array([0.0, 0.2, 1.0])
-    out = refine_fractions(path, np.full(len(path), 1.0), fractions, chain="left_hand", voxel_size=VOXEL)
+    out = refine_fractions(path, np.full(len(path), 1.0), fractions, chain="left_hand", voxel_length=VOXEL)
     np.testing.assert_array_equal(out, fractions)
 
 
@@ -75,7 +76,7 @@ def test_output_monotone_and_ends_fixed():
             continue
         thickness = 1.0 + 0.4 * rng.random(len(path))
         fractions = np.sort(np.concatenate([[0.0, 1.0], rng.random(rng.integers(1, 7))]))
-        out = refine_fractions(path, thickness, fractions, chain="right_foot", voxel_size=VOXEL)
+        out = refine_fractions(path, thickness, fractions, chain="right_foot", voxel_length=VOXEL)
         assert out.shape == fractions.shape
         assert out[0] == fractions[0] and out[-1] == fractions[-1]
         assert np.all(np.diff(out) >= 0)
@@ -85,23 +86,24 @@ def test_two_joint_chain_and_short_path_unchanged():
     """A chain without inner joints, or a path of two nodes, comes back unchanged."""
     path = _resampled([(0, 0, 0), (5, 0, 0), (5, 5, 0)])
     np.testing.assert_array_equal(
-        refine_fractions(path, np.ones(len(path)), np.array([0.0, 1.0]), chain="head", voxel_size=VOXEL), [0.0, 1.0]
+        refine_fractions(path, np.ones(len(path)), np.array([0.0, 1.0]), chain="head", voxel_length=VOXEL), [0.0, 1.0]
     )
     short = np.array([[0.0, 0, 0], [1.0, 0, 0]])
     np.testing.assert_array_equal(
-        refine_fractions(short, np.ones(2), np.array([0.0, 0.5, 1.0]), chain="head", voxel_size=VOXEL), [0.0, 0.5, 1.0]
+        refine_fractions(short, np.ones(2), np.array([0.0, 0.5, 1.0]), chain="head", voxel_length=VOXEL),
+        [0.0, 0.5, 1.0],
     )
 
 
 def test_rejects_bad_input():
-    """Mismatched thickness, a non-(n, 3) path or a non-positive voxel size raise ValueError."""
+    """Mismatched thickness, a non-(n, 3) path or a non-positive voxel size raise InputError."""
     path = _resampled([(0, 0, 0), (5, 0, 0)])
-    with pytest.raises(ValueError, match="thickness"):
-        refine_fractions(path, np.ones(3), np.array([0.0, 0.5, 1.0]), chain="spine", voxel_size=VOXEL)
-    with pytest.raises(ValueError, match="polyline"):
-        refine_fractions(path[:, :2], np.ones(len(path)), np.array([0.0, 0.5, 1.0]), chain="spine", voxel_size=VOXEL)
-    with pytest.raises(ValueError, match="voxel_size"):
-        refine_fractions(path, np.ones(len(path)), np.array([0.0, 0.5, 1.0]), chain="spine", voxel_size=0.0)
+    with pytest.raises(InputError, match="thickness"):
+        refine_fractions(path, np.ones(3), np.array([0.0, 0.5, 1.0]), chain="spine", voxel_length=VOXEL)
+    with pytest.raises(InputError, match="polyline"):
+        refine_fractions(path[:, :2], np.ones(len(path)), np.array([0.0, 0.5, 1.0]), chain="spine", voxel_length=VOXEL)
+    with pytest.raises(InputError, match="voxel_length"):
+        refine_fractions(path, np.ones(len(path)), np.array([0.0, 0.5, 1.0]), chain="spine", voxel_length=0.0)
 
 
 def _spine_with_thickness(profile: list[float], step: float = VOXEL) -> tuple[np.ndarray, np.ndarray]:
@@ -115,7 +117,7 @@ def test_fused_legs_shift_restores_the_logic_proportions():
     """Short legs over a thickening trunk move the hip point by the shift that restores leg/upper."""
     spine, thickness = _spine_with_thickness([1.0] * 2 + list(np.linspace(1.0, 1.6, 6)) + [1.6] * 30)
     legs, upper, ratio = 6.0, 8.0, 1.2  # legs / upper = 0.75, far below 0.85 * 1.2
-    shift = fused_legs_shift(spine, thickness, legs, upper, ratio, voxel_size=VOXEL)
+    shift = fused_legs_shift(spine, thickness, legs, upper, ratio, voxel_length=VOXEL)
     assert shift > 0
     assert (legs + shift) / (upper - shift) == pytest.approx(ratio)
 
@@ -123,13 +125,13 @@ def test_fused_legs_shift_restores_the_logic_proportions():
 def test_fused_legs_shift_keeps_the_node_where_the_proportions_agree():
     """Legs matching the logic proportion leave the hip point where it is, whatever the thickness."""
     spine, thickness = _spine_with_thickness(list(np.linspace(1.0, 1.6, 30)))
-    assert fused_legs_shift(spine, thickness, 9.5, 8.0, 1.2, voxel_size=VOXEL) == 0.0
+    assert fused_legs_shift(spine, thickness, 9.5, 8.0, 1.2, voxel_length=VOXEL) == 0.0
 
 
 def test_fused_legs_shift_ignores_a_waist():
     """Short legs over a path that first narrows (a waist, then the chest) do not count as fused thighs."""
     spine, thickness = _spine_with_thickness(list(np.linspace(1.0, 0.8, 10)) + list(np.linspace(0.8, 1.6, 30)))
-    assert fused_legs_shift(spine, thickness, 6.0, 8.0, 1.2, voxel_size=VOXEL) == 0.0
+    assert fused_legs_shift(spine, thickness, 6.0, 8.0, 1.2, voxel_length=VOXEL) == 0.0
 
 
 def test_fused_legs_shift_accepts_the_dip_below_a_crotch_junction():
@@ -140,7 +142,7 @@ def test_fused_legs_shift_accepts_the_dip_below_a_crotch_junction():
     def shift_for(dip: float) -> float:
         profile = list(np.linspace(1.0, 1.0 - dip, 8)) + [1.0 - dip] * 6 + list(np.linspace(1.0 - dip, 1.4, 10))
         spine, thickness = _spine_with_thickness(profile + [1.4] * 40, step=step)
-        return fused_legs_shift(spine, thickness, 6.0, 8.0, 1.2, voxel_size=step)
+        return fused_legs_shift(spine, thickness, 6.0, 8.0, 1.2, voxel_length=step)
 
     assert shift_for(0.10) == pytest.approx((1.2 * 8.0 - 6.0) / 2.2)
     assert shift_for(0.20) == 0.0
