@@ -497,7 +497,9 @@ def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, m
         "the head, longest fingertip, toe tip) as point picks; `ends (ORACLE)` = the true end node of each "
         "limb by id, which no user has. Rates are over all cases of a row; errors over the rigged ones, in % "
         "of the standing height, pooled over the major joints. A joint is outside when its voxel and the 26 "
-        "around it are empty. Per-case rows and every failure: `benchmarks/results/broad_cases.csv`.",
+        "around it are empty. Per-case rows (own skeleton) and every failure: `benchmarks/results/broad_cases.csv`. "
+        "Overlap of the multi-part characters (Spacesuit, Witch, zombie: meshes with holes) is approximate: "
+        "their signed volume is not a volume.",
         "",
         "### By picker, skeleton and placement",
         "",
@@ -525,14 +527,28 @@ def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, m
 def _reasons(rows: Sequence[Row]) -> str:
     counts: dict[tuple[str, str], int] = {}
     for r in rows:
-        key = (r.picker, re.sub(r"\d+(\.\d+)?", "N", r.reason)[:90])
+        key = (r.picker, re.sub(r"-?\d+(\.\d+)?", "N", r.reason)[:75])
         counts[key] = counts.get(key, 0) + 1
     top = sorted(counts.items(), key=lambda kv: -kv[1])[:8]
     return "\n".join(f"- {n} x `{picker}`: {reason}" for (picker, reason), n in top) or "none"
 
 
 def write_csv(rows: Sequence[Row], path: Path = RESULTS_CSV) -> None:
-    """Rows of the ``refined`` placement, plus every failure of the others (keeps the file small)."""
+    """Every case with the own skeleton and ``refined``, plus every failure (keeps the file small).
+
+    A failure of another placement is left out where ``refined`` failed the same case, picker and
+    skeleton for the same reason.
+    """
+    refined = {(r.case, r.picker, r.skeleton): r for r in rows if r.placement == "refined"}
+
+    def kept(r: Row) -> bool:
+        if r.rigged:
+            return r.placement == "refined" and r.skeleton == "own"
+        if r.placement == "refined":
+            return True
+        same = refined.get((r.case, r.picker, r.skeleton))
+        return same is None or same.rigged or same.reason[:60] != r.reason[:60]
+
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
@@ -557,7 +573,7 @@ def write_csv(rows: Sequence[Row], path: Path = RESULTS_CSV) -> None:
             ]
         )
         for r in rows:
-            if r.placement != "refined" and r.rigged:
+            if not kept(r):
                 continue
             writer.writerow(
                 [
@@ -576,7 +592,7 @@ def write_csv(rows: Sequence[Row], path: Path = RESULTS_CSV) -> None:
                     r.joints_outside,
                     f"{r.extract_seconds:.2f}",
                     f"{r.fit_seconds:.3f}",
-                    r.reason[:160],
+                    r.reason[:100],
                 ]
             )
 
