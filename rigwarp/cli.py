@@ -145,6 +145,7 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
         limbs=limbs,
         limb_joints=parse_pairs(args.limb_joint, "--limb-joint"),
         joint_placement=args.joint_placement,
+        skeleton_up=args.skeleton_up,
         voxel_size=args.voxel_size,
         voxel_length=args.voxel_length,
         max_voxels=args.max_voxels,
@@ -272,6 +273,13 @@ def _add_rig_options(p: argparse.ArgumentParser) -> None:
         default="refined",
         help="refined: move joints to the body's evidence (bends, thickness); arclength: the paper's method",
     )
+    p.add_argument(
+        "--skeleton-up",
+        type=str.upper,
+        choices=("Y", "Z"),
+        default=None,
+        help="up axis of the skeleton file's motion (default: detected for BVH, a warning names a Z-up one)",
+    )
     p.add_argument("--influences", type=int, default=4, help="joints per vertex in the skin weights")
     p.add_argument("--frames", default=None, metavar="FIRST:STOP", help="source frames to retarget (stop exclusive)")
     p.add_argument("--stride", type=int, default=1, help="retarget every N-th source frame")
@@ -298,7 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("rig", help="rig a mesh with a skeleton file and write UsdSkel")
     p.add_argument("mesh")
-    p.add_argument("--skeleton", required=True, help="BVH or USD file with the logic skeleton (and motion)")
+    p.add_argument(
+        "--skeleton", required=True, help="BVH, USD or glTF/GLB file with the logic skeleton (and motion)"
+    )
     p.add_argument(
         "--limbs",
         nargs="+",

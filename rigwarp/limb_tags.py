@@ -19,8 +19,10 @@ that only carries the legs); without one, the root joint.
 Each limb's chain ends at a leaf below its joint (the joint itself where it has no children),
 the leaf that the fitting maps onto the mesh's end node:
 
-* head: a leaf with an end-like name (``Head_end``, ``HeadTop_End``) where there is one, else the
-  leaf furthest along the neck-to-head direction in the rest pose;
+* head: a leaf with an end-like name (``Head_end``, ``HeadTop_End``) right below the head joint
+  where there is one; else a child of the head at the head bone's tail (the crown: MHX's ``__Jaw``,
+  MakeHuman's ``special06``); else the head joint itself. Never an eye, the jaw or another face
+  leaf: those are carried with the head, off the chain;
 * hand: the tip of the middle finger where a leaf names it, else the leaf furthest from the hand;
 * foot: the furthest leaf naming a toe, else the leaf furthest from the foot.
 """
@@ -61,8 +63,9 @@ class LimbJoints:
         hips: Index of the hip joint, an ancestor of every limb joint.
         joints: Tag (one of :data:`LIMBS`) -> index of the named limb joint (``Head``,
             ``LeftHand``, ``LeftFoot``...).
-        ends: Tag -> index of the leaf that ends the limb's chain below its joint (the head's end
-            site, the middle finger tip, the toe tip), mapped onto the mesh's end node.
+        ends: Tag -> index of the joint that ends the limb's chain at or below its joint (the head's
+            end site or the head itself, the middle finger tip, the toe tip), mapped onto the mesh's
+            end node.
     """
 
     hips: int
@@ -249,7 +252,7 @@ def _chain_end(
     infos: list[_NameInfo],
     world: np.ndarray,
 ) -> int:
-    """The leaf below ``joint`` that ends the limb's chain (``joint`` itself if it is a leaf)."""
+    """The joint that ends the limb's chain: a leaf below ``joint`` (the head: see :func:`_head_tail`)."""
     leaves = []
     stack = [joint]
     while stack:
@@ -264,18 +267,45 @@ def _chain_end(
     distance = np.linalg.norm(world[leaves] - world[joint], axis=1)
     part = tag.rpartition("_")[2]
     if part == "head":
+        # The head's own end site (Head_end, HeadTop_End) where it has one; else its bone's tail or the head.
+        # Its other leaves are the face (eyes, jaw, tongue, MakeHuman's facial joints): ending the chain
+        # at one of them bends the neck-to-crown line through the face and leaves the rest behind the
+        # neck; as joints off the chain they are carried rigidly with the head instead.
         endlike = [i for i, k in enumerate(leaves) if _END_WORDS & set(infos[k].words) and parents[k] == joint]
         if endlike:
             return leaves[max(endlike, key=lambda i: (distance[i], -i))]
-        parent = int(parents[joint])
-        up = world[joint] - world[parent] if parent >= 0 else np.zeros(3)
-        norm = np.linalg.norm(up)
-        score = (world[leaves] - world[joint]) @ (up / norm) if norm > 0 else distance
-        return leaves[int(np.argmax(score))]
+        return _head_tail(joint, parents, children, world)
     preferred = {"hand": {"middle", "mid"}, "foot": {"toe", "toes"}}[part]
     named = [i for i, k in enumerate(leaves) if preferred & set(infos[k].words)]
     pool = named or range(len(leaves))
     return leaves[max(pool, key=lambda i: (distance[i], -i))]
+
+
+def _head_tail(joint: int, parents: np.ndarray, children: list[list[int]], world: np.ndarray) -> int:
+    """Where a head without an end site ends: a child at the head bone's tail, else the head joint.
+
+    Some exporters hang the face from joints placed where the head bone ends, at the crown (MHX's
+    ``__Jaw`` / ``__Eye_L``, MakeHuman's ``special06``): such a child, at least as far above the head
+    joint along the neck -> head direction as the head is above the neck and within half that
+    height of the line, is the chain's end, so that the face below it is carried inside the head.
+    Without one the chain ends at the head joint (the face's leaves never end it).
+    """
+    parent = int(parents[joint])
+    if parent < 0:
+        return joint
+    up = world[joint] - world[parent]
+    neck = float(np.linalg.norm(up))
+    if neck <= 0:
+        return joint
+    up /= neck
+    best, best_height = joint, 0.0
+    for child in children[joint]:
+        offset = world[child] - world[joint]
+        height = float(offset @ up)
+        aside = float(np.linalg.norm(offset - height * up))
+        if height >= neck and aside <= 0.5 * height and height > best_height:
+            best, best_height = child, height
+    return best
 
 
 def _resolve_override(logic: LogicSkeleton, tag: str, name: str) -> int:
@@ -309,3 +339,4 @@ def _missing_message(logic: LogicSkeleton, missing: list[str], found: dict[str, 
         f"Name them with limb_joints={{'{example}': 'JOINT_NAME'}} or on the command line "
         f"--limb-joint {example}=JOINT_NAME"
     )
+

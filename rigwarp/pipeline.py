@@ -30,7 +30,7 @@ from .limb_picks import resolve_limb_nodes
 from .limb_tags import LIMBS
 from .memory import resolve_voxel_length
 from .retarget import retarget_motion
-from .skeleton_io import load_skeleton
+from .skeleton_io import load_skeleton, turn_up_axis
 from .skin import SKINNING_METHOD, skin_weights
 from .types import JointAnimation, LogicSkeleton, Mesh, Rig
 from .usdskel import USD_SUFFIXES, write_usd
@@ -47,8 +47,14 @@ __all__ = ["LabelledSkeleton", "RigResult", "extract_labelled", "extract_skeleto
 FINER_VOXEL_SHARES = (0.5 / 0.65, 0.4 / 0.65)
 
 
-def _as_logic(skeleton: LogicSkeleton | str | os.PathLike) -> LogicSkeleton:
-    return skeleton if isinstance(skeleton, LogicSkeleton) else load_skeleton(skeleton)
+def _as_logic(skeleton: LogicSkeleton | str | os.PathLike, skeleton_up: str | None, mesh: Mesh) -> LogicSkeleton:
+    """The skeleton (loaded Y up, ``skeleton_up`` overriding the file's axis) turned to the mesh's up axis."""
+    if not isinstance(skeleton, LogicSkeleton):
+        skeleton = load_skeleton(skeleton, up_axis=skeleton_up)
+    elif skeleton_up is not None:  # a skeleton read elsewhere, said to be Z (or Y) up
+        skeleton = turn_up_axis(skeleton, skeleton_up, "Y")
+    # Retargeting plays the source's world rotations on the mesh, so both must stand along one axis.
+    return turn_up_axis(skeleton, "Y", mesh.up_axis) if mesh.up_axis in ("Y", "Z") else skeleton
 
 
 @dataclass
@@ -184,6 +190,7 @@ def rig(
     limbs: Mapping[str, LimbPick] | str = "auto",
     limb_joints: Mapping[str, str] | None = None,
     joint_placement: str = "refined",
+    skeleton_up: str | None = None,
     voxel_size: float = 0.0065,
     voxel_length: float | None = None,
     max_voxels: int = 512**3,
@@ -198,9 +205,12 @@ def rig(
             right_foot; ``"auto"`` (or a partial mapping) labels the missing ones automatically.
         limb_joints: Logic joint names overriding the automatic limb tags.
         joint_placement: ``"refined"`` (default) or ``"arclength"`` (the paper); see :func:`rigwarp.fit.fit`.
+        skeleton_up: ``"Y"`` or ``"Z"``: the skeleton file's up axis; ``None`` detects it (see
+            :func:`rigwarp.skeleton_io.load_skeleton`). The skeleton is then turned to the mesh's up axis.
         voxel_size, voxel_length, max_voxels, device: As for :func:`extract_skeleton`.
     """
-    mesh, logic = as_mesh(mesh), _as_logic(skeleton)
+    mesh = as_mesh(mesh)
+    logic = _as_logic(skeleton, skeleton_up, mesh)
     grid = dict(voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device)
     return _fit_labelled(mesh, logic, StageTimer(None), limbs, limb_joints, joint_placement, grid)[1]
 
@@ -228,6 +238,7 @@ def rig_to_usd(
     limbs: Mapping[str, LimbPick] | str = "auto",
     limb_joints: Mapping[str, str] | None = None,
     joint_placement: str = "refined",
+    skeleton_up: str | None = None,
     voxel_size: float = 0.0065,
     voxel_length: float | None = None,
     max_voxels: int = 512**3,
@@ -254,7 +265,7 @@ def rig_to_usd(
         check_output_path(output, USD_SUFFIXES + GLTF_SUFFIXES, "a rigged asset")
     stages = StageTimer(on_stage)
     mesh = stages.run("load", as_mesh, mesh)
-    logic = stages.run("load skeleton", _as_logic, skeleton)
+    logic = stages.run("load skeleton", _as_logic, skeleton, skeleton_up, mesh)
     grid = dict(voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device)
     labelled, fitted = _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid)
     geometric, occupancy = labelled.geometric, labelled.occupancy

@@ -1,4 +1,4 @@
-"""Reading logic skeletons (joint hierarchy + rest pose + motion) from BVH and USD files.
+"""Reading logic skeletons (joint hierarchy + rest pose + motion) from BVH, USD and glTF files.
 
 BVH (a hand-written parser, no dependency beyond numpy/scipy):
 
@@ -26,6 +26,15 @@ USD: the first ``UsdSkel.Skeleton`` on the stage (or the one at ``skeleton_path`
 transforms (derived from the bind transforms where absent) and the ``SkelAnimation`` bound to it
 through ``skel:animationSource``, sampled at every time code of the stage's time range.
 
+glTF / GLB: a skin's joints, its inverse bind matrices (the bind pose, which becomes the rest pose)
+and a named or the first animation, sampled at a fixed rate; see :func:`read_gltf_skeleton`.
+
+Up axis: every skeleton :func:`load_skeleton` returns is Y up. A BVH file states no up axis, so it is
+detected from the body (:func:`detect_up_axis`: hips to head against the feet, over the rest pose and
+the motion); a USD stage says its own (``upAxis``); glTF is Y up by definition. A Z-up skeleton is
+turned to Y up on load (:func:`turn_up_axis`), rest pose and motion alike, so that fitting and
+retargeting only ever see Y up; a warning names the axis where it was detected rather than given.
+
 Transforms follow :mod:`rigwarp.types`: (4, 4) column-vector matrices, quaternions (x, y, z, w).
 """
 
@@ -47,17 +56,23 @@ from .types import LogicSkeleton, Motion
 __all__ = [
     "BVH_CHANNELS",
     "SKELETON_SUFFIXES",
+    "UP_AXES",
+    "detect_up_axis",
     "load_skeleton",
     "local_transforms",
     "read_bvh",
+    "read_gltf_skeleton",
     "read_usd_skeleton",
+    "turn_up_axis",
     "world_positions",
     "world_transforms",
 ]
 
 BVH_CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 _USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
-SKELETON_SUFFIXES = (".bvh", *_USD_SUFFIXES)
+_GLTF_SUFFIXES = (".gltf", ".glb")
+SKELETON_SUFFIXES = (".bvh", *_USD_SUFFIXES, *_GLTF_SUFFIXES)
+UP_AXES = ("Y", "Z")
 
 _CHANNEL_BY_KEY = {name.lower(): name for name in BVH_CHANNELS}
 _KEYWORDS = {"HIERARCHY", "ROOT", "JOINT", "END", "OFFSET", "CHANNELS", "MOTION", "{", "}"}
@@ -66,32 +81,189 @@ _FRAMES_LINE = re.compile(r"^\s*frames\s*:?\s*(.*?)\s*$", re.IGNORECASE)
 _FRAME_TIME_LINE = re.compile(r"^\s*frame\s*time\s*:?\s*(.*?)\s*$", re.IGNORECASE)
 
 
-def load_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = None) -> LogicSkeleton:
-    """Read a logic skeleton from a BVH or USD file, chosen by the file's suffix.
+def load_skeleton(
+    path: str | os.PathLike,
+    *,
+    skeleton_path: str | None = None,
+    animation: str | int | None = None,
+    up_axis: str | None = None,
+) -> LogicSkeleton:
+    """Read a logic skeleton from a BVH, USD or glTF file, chosen by the file's suffix, Y up.
 
     Args:
-        path: A ``.bvh``, ``.usd``, ``.usda``, ``.usdc`` or ``.usdz`` file.
+        path: A ``.bvh``, ``.usd``, ``.usda``, ``.usdc``, ``.usdz``, ``.gltf`` or ``.glb`` file.
         skeleton_path: USD only: prim path of the ``UsdSkel.Skeleton`` to read (default: the first).
+        animation: glTF only: name or index of the animation to read (default: the first).
+        up_axis: ``"Y"`` or ``"Z"``: the up axis of the file's skeleton and motion, overriding what
+            the file says or (BVH) what :func:`detect_up_axis` finds; ``None`` to detect.
 
     Returns:
-        The skeleton in the file's units; see :func:`read_bvh` and :func:`read_usd_skeleton`.
+        The skeleton in the file's units, turned Y up where the file was Z up (the module docstring);
+        see :func:`read_bvh`, :func:`read_usd_skeleton` and :func:`read_gltf_skeleton`.
 
     Raises:
-        InputError: If the file is missing, has an unknown suffix, or cannot be read as a skeleton.
+        InputError: If the file is missing, has an unknown suffix, cannot be read as a skeleton, or
+            ``up_axis`` is not ``"Y"``, ``"Z"`` or ``None``.
     """
     path = Path(path)
+    given = _check_up_axis(up_axis)
     if not path.is_file():
         raise InputError(f"{path}: no such skeleton file")
     suffix = path.suffix.lower()
+    if skeleton_path is not None and suffix not in _USD_SUFFIXES:
+        raise InputError(f"{path}: skeleton_path={skeleton_path!r} applies to USD files only")
+    if animation is not None and suffix not in _GLTF_SUFFIXES:
+        raise InputError(f"{path}: animation={animation!r} applies to glTF files only")
     if suffix == ".bvh":
-        if skeleton_path is not None:
-            raise InputError(f"{path}: skeleton_path={skeleton_path!r} applies to USD files only, not BVH")
-        return read_bvh(path)
-    if suffix in _USD_SUFFIXES:
-        return read_usd_skeleton(path, skeleton_path=skeleton_path)
-    raise InputError(
-        f"{path}: unknown skeleton format {suffix or '(no suffix)'!r}; use one of {', '.join(SKELETON_SUFFIXES)}"
+        logic = read_bvh(path)
+        stated = None
+    elif suffix in _USD_SUFFIXES:
+        logic = read_usd_skeleton(path, skeleton_path=skeleton_path)
+        stated = _usd_up_axis(path)
+    elif suffix in _GLTF_SUFFIXES:
+        logic = read_gltf_skeleton(path, animation=animation)
+        stated = "Y"  # glTF 2.0 is +Y up by definition
+    else:
+        raise InputError(
+            f"{path}: unknown skeleton format {suffix or '(no suffix)'!r}; use one of {', '.join(SKELETON_SUFFIXES)}"
+        )
+    axis = given or stated
+    if axis is None:
+        axis = detect_up_axis(logic)
+        if axis != "Y":
+            warnings.warn(
+                f"{path}: the skeleton's up axis was detected as {axis} (hips to head, feet below the hips); "
+                f"turned to Y up. Pass skeleton_up='Y' (--skeleton-up Y) if it is Y up after all",
+                stacklevel=2,
+            )
+    return turn_up_axis(logic, axis, "Y")
+
+
+def _check_up_axis(up_axis: str | None) -> str | None:
+    if up_axis is None:
+        return None
+    axis = str(up_axis).upper()
+    if axis not in UP_AXES:
+        raise InputError(f"the skeleton's up axis must be 'Y', 'Z' or None (detect), got {up_axis!r}")
+    return axis
+
+
+def _usd_up_axis(path: Path) -> str:
+    from pxr import UsdGeom
+
+    from .mesh_io import open_usd_stage
+
+    return str(UsdGeom.GetStageUpAxis(open_usd_stage(path))).upper()
+
+
+# -------------------------------------------------------------------------------------------- up axis
+
+# Z up -> Y up: a -90 degree turn about X, (x, y, z) -> (x, z, -y). It keeps X (the usual left-right
+# axis) and sends a Z-up file's -Y front (MakeHuman's, Blender's) to +Z, the front of a Y-up asset.
+_Z_TO_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def turn_up_axis(logic: LogicSkeleton, source: str, target: str) -> LogicSkeleton:
+    """The skeleton and its motion turned from ``source`` up to ``target`` up (``"Y"`` or ``"Z"``).
+
+    Every local transform ``L`` becomes ``C @ L @ inv(C)``, ``C`` the turn (Z->Y: (x, y, z) ->
+    (x, z, -y)). World transforms then become ``C @ W @ inv(C)``: positions turn with ``C`` while each
+    joint's rest frame stays aligned with the world axes as it was (a BVH rest pose keeps its identity
+    rotations), and the motion's local rotations keep their meaning about the turned axes.
+
+    Args:
+        logic: The skeleton (unchanged).
+        source, target: Up axes, ``"Y"`` or ``"Z"``.
+
+    Returns:
+        ``logic`` itself where the axes agree, else a new skeleton.
+    """
+    source, target = _check_up_axis(source), _check_up_axis(target)
+    if source is None or target is None:
+        raise InputError(f"turn_up_axis needs two up axes 'Y' or 'Z', got {source!r} and {target!r}")
+    if source == target:
+        return logic
+    turn = _Z_TO_Y if source == "Z" else _Z_TO_Y.T
+    rest = logic.rest_transforms.copy()
+    rest[:, :3, :3] = turn @ rest[:, :3, :3] @ turn.T
+    rest[:, :3, 3] = rest[:, :3, 3] @ turn.T
+    motion = logic.motion
+    if motion is not None:
+        turn_quat = Rotation.from_matrix(turn)
+        flat = Rotation.from_quat(motion.rotations.reshape(-1, 4))
+        rotations = (turn_quat * flat * turn_quat.inv()).as_quat().reshape(motion.rotations.shape)
+        motion = Motion(
+            frame_time=motion.frame_time, translations=motion.translations @ turn.T, rotations=rotations
+        )
+    return LogicSkeleton(
+        joint_names=list(logic.joint_names),
+        parents=logic.parents.copy(),
+        rest_transforms=rest,
+        is_end_site=logic.is_end_site.copy(),
+        motion=motion,
+        source=logic.source,
     )
+
+
+_HEAD_NAME = re.compile(r"head", re.IGNORECASE)
+_FOOT_NAME = re.compile(r"foot|ankle|toe", re.IGNORECASE)
+# Frames of a long motion looked at to find its up axis: enough to average a gait cycle's sway out.
+_UP_SAMPLE_FRAMES = 64
+
+
+def detect_up_axis(logic: LogicSkeleton) -> str:
+    """Which axis, Y or Z, the skeleton stands along, from its rest pose and its motion.
+
+    The body's up direction is taken from the head over the feet: the first joint whose name holds
+    ``head`` minus the mean of those naming a foot, ankle or toe (without such names: the axis of Y
+    and Z along which the leaves, head and feet among them, spread most). It is measured in the rest pose and in up to 64 frames spread over the motion,
+    each made a unit vector, and summed: a motion whose rest pose is lying but which plays standing
+    (or the other way round) is read by its frames, as its frames are what plays. The larger of the
+    sum's Y and Z parts names the axis; a body standing on its head along an axis still names that
+    axis (the turn keeps the sign, as the file meant it).
+
+    Args:
+        logic: The skeleton (its motion, where it has one, is looked at too).
+
+    Returns:
+        ``"Y"`` or ``"Z"``; ``"Y"`` where nothing tells (fewer than two joints).
+    """
+    if logic.joint_count < 2:
+        return "Y"
+    names = logic.joint_names
+    real = ~np.asarray(logic.is_end_site, dtype=bool)
+    heads = [j for j, n in enumerate(names) if real[j] and _HEAD_NAME.search(n)]
+    feet = [j for j, n in enumerate(names) if _FOOT_NAME.search(n)]
+    poses = [world_positions(logic)]
+    if logic.motion is not None and logic.motion.frame_count:
+        count = logic.motion.frame_count
+        frames = np.unique(np.linspace(0, count - 1, min(count, _UP_SAMPLE_FRAMES)).round().astype(int))
+        world = world_from_local(_motion_locals(logic, frames), logic.parents)
+        poses.extend(world[:, :, :3, 3])
+    total = np.zeros(3)
+    for points in poses:
+        if heads and feet:
+            up = points[heads[0]] - points[feet].mean(axis=0)
+        else:
+            leaves = np.setdiff1d(np.arange(logic.joint_count), logic.parents[logic.parents >= 0])
+            spread = np.ptp(points[leaves], axis=0)
+            axis = 1 if spread[1] >= spread[2] else 2
+            up = np.zeros(3)
+            up[axis] = np.ptp(points[leaves, axis])
+        norm = np.linalg.norm(up)
+        if norm > 0:
+            total += up / norm
+    return "Z" if abs(total[2]) > abs(total[1]) else "Y"
+
+
+def _motion_locals(logic: LogicSkeleton, frames: np.ndarray) -> np.ndarray:
+    """Local transforms (F, J, 4, 4) of the motion at ``frames``."""
+    motion = logic.motion
+    rotations = Rotation.from_quat(motion.rotations[frames].reshape(-1, 4)).as_matrix()
+    local = np.tile(np.eye(4), (len(frames), logic.joint_count, 1, 1))
+    local[:, :, :3, :3] = rotations.reshape(len(frames), logic.joint_count, 3, 3)
+    local[:, :, :3, 3] = motion.translations[frames]
+    return local
 
 
 # --------------------------------------------------------------------------------------------- BVH
@@ -630,6 +802,321 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
 def _gf_to_column(matrices) -> np.ndarray:
     """Gf row-vector matrices (a VtMatrix4dArray) -> (J, 4, 4) float64 column-vector matrices."""
     return np.array(matrices, dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1).copy()
+
+
+# -------------------------------------------------------------------------------------------- glTF
+
+# Keyframes of a glTF animation are resampled at the rate of its shortest key interval, at most this
+# many per second (the Motion's frames are evenly spaced; 120 covers motion capture rates).
+_GLTF_MAX_RATE = 120.0
+_GLTF_COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_GLTF_WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+
+
+def read_gltf_skeleton(path: str | os.PathLike, *, animation: str | int | None = None) -> LogicSkeleton:
+    """Read a glTF / GLB file's first skin as a logic skeleton, with one of its animations.
+
+    Joints are the skin's ``joints`` (node names, made unique with ``_2``...), reordered parents
+    before children where the file lists them otherwise; a joint's parent is its nearest ancestor node
+    that is a joint of the skin. The rest pose is the bind pose: joint ``j``'s world rest transform is
+    ``P @ inv(inverseBindMatrices[j])`` (identity matrices where the skin has none), ``P`` the world
+    transform of the nodes above the skeleton (CesiumMan's Z-up -> Y-up root matrix), so that rest
+    positions are the skin's joint world positions in the scene. Motion: the animation's translation
+    and rotation channels on the joints, sampled every ``1/rate`` s from its first to its last key
+    (``rate`` the inverse of the shortest key interval, at most 120 per second), LINEAR and STEP as
+    the spec says, CUBICSPLINE through its key values (tangents dropped); joints and paths without a
+    channel keep the node's own translation and rotation. Scales are dropped.
+
+    Args:
+        path: A ``.gltf`` (buffers beside it or embedded as data URIs) or ``.glb`` file.
+        animation: Name or index of the animation; ``None``: the first, where there is one.
+
+    Returns:
+        The skeleton in the file's units (Y up), no End Sites, ``motion`` ``None`` where the file has
+        no animation moving the skin's joints.
+
+    Raises:
+        InputError: Naming the file, if it cannot be parsed, has no skin, a joint or accessor index
+            is out of range, a buffer is missing or too short, the inverse bind matrices do not match
+            the joints, or the animation asked for does not exist.
+    """
+    path = Path(path)
+    try:
+        return _read_gltf_skeleton(path, animation)
+    except InputError:
+        raise
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError, OSError, OverflowError) as exc:
+        # pygltflib and malformed JSON raise plain Python errors; the user gets one line naming the file.
+        raise InputError(f"{path}: cannot read the glTF skeleton ({type(exc).__name__}: {exc})") from None
+
+
+def _read_gltf_skeleton(path: Path, animation: str | int | None) -> LogicSkeleton:
+    import pygltflib  # imported only where a glTF file is read
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such glTF file")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pygltflib warns on extensions it does not know; they do not matter here
+        gltf = pygltflib.GLTF2().load(str(path))
+    if gltf is None:
+        raise InputError(f"{path}: not a glTF file")
+    buffers = _GltfBuffers(path, gltf)
+    if not gltf.skins:
+        raise InputError(f"{path}: the file has no skin (a glTF skeleton is the joints of a skin)")
+    skin = gltf.skins[0]
+    nodes = gltf.nodes
+    joint_nodes = [int(n) for n in skin.joints or []]
+    if not joint_nodes:
+        raise InputError(f"{path}: skin 0 has no joints")
+    if any(not 0 <= n < len(nodes) for n in joint_nodes) or len(set(joint_nodes)) != len(joint_nodes):
+        raise InputError(f"{path}: skin 0 lists a joint node that is out of range or repeated")
+    node_parent = {int(c): i for i, node in enumerate(nodes) for c in (node.children or [])}
+    if any(not 0 <= c < len(nodes) for c in node_parent):
+        raise InputError(f"{path}: a node lists a child that is out of range")
+    is_joint = {n: k for k, n in enumerate(joint_nodes)}
+
+    def joint_parent(node: int) -> int:
+        seen = set()
+        node = node_parent.get(node, -1)
+        while node >= 0 and node not in is_joint:
+            if node in seen:
+                raise InputError(f"{path}: the node hierarchy has a cycle")
+            seen.add(node)
+            node = node_parent.get(node, -1)
+        return node
+
+    parent_node = [joint_parent(n) for n in joint_nodes]
+    order = _parents_first([is_joint.get(p, -1) for p in parent_node])
+    joint_nodes = [joint_nodes[k] for k in order]
+    is_joint = {n: k for k, n in enumerate(joint_nodes)}
+    parents = np.array([is_joint[p] if p >= 0 else -1 for p in (parent_node[k] for k in order)], dtype=np.int64)
+
+    local_nodes = np.array([_gltf_node_matrix(node) for node in nodes])
+    above = {}  # world transform of the nodes above each root joint
+
+    def world_of(node: int) -> np.ndarray:
+        world, seen = np.eye(4), set()
+        while node >= 0:
+            if node in seen:
+                raise InputError(f"{path}: the node hierarchy has a cycle")
+            seen.add(node)
+            world = local_nodes[node] @ world
+            node = node_parent.get(node, -1)
+        return world
+
+    for k in np.flatnonzero(parents < 0):
+        above[int(k)] = world_of(node_parent.get(joint_nodes[k], -1))
+
+    joint_count = len(joint_nodes)
+    if skin.inverseBindMatrices is not None:
+        inverse_bind = buffers.accessor(skin.inverseBindMatrices).astype(np.float64)
+        if inverse_bind.shape != (joint_count, 16):
+            raise InputError(
+                f"{path}: skin 0's inverseBindMatrices hold {inverse_bind.shape[0]} MAT4, expected {joint_count}"
+            )
+        inverse_bind = inverse_bind.reshape(-1, 4, 4).transpose(0, 2, 1)[order]  # glTF stores column-major
+    else:
+        inverse_bind = np.tile(np.eye(4), (joint_count, 1, 1))
+    if not np.all(np.isfinite(inverse_bind)) or np.any(np.abs(np.linalg.det(inverse_bind[:, :3, :3])) < 1e-12):
+        raise InputError(f"{path}: skin 0 has a singular or non-finite inverse bind matrix")
+    bind = np.linalg.inv(inverse_bind)
+    roots = np.flatnonzero(parents < 0)
+    root_of = np.empty(joint_count, dtype=np.int64)
+    for j in range(joint_count):
+        root_of[j] = j if parents[j] < 0 else root_of[parents[j]]
+    bind = np.array([above[int(root_of[j])] for j in range(joint_count)]) @ bind
+    translations, linear, _ = decompose(bind)
+    rest = local_from_world(_rigid(linear, translations), parents)
+
+    names, taken = [], set()
+    for k, n in enumerate(joint_nodes):
+        name = _free_name(str(nodes[n].name or f"joint{k}"), taken)
+        taken.add(name)
+        names.append(name)
+    motion = _gltf_motion(path, gltf, buffers, animation, joint_nodes, parents, local_nodes, above, roots)
+    return LogicSkeleton(
+        joint_names=names,
+        parents=parents,
+        rest_transforms=rest,
+        is_end_site=np.zeros(joint_count, dtype=bool),
+        motion=motion,
+        source=str(path),
+    )
+
+
+def _parents_first(parents: list[int]) -> list[int]:
+    """An order of the indices 0..J-1 with each parent before its children (stable by depth, then index)."""
+    depth = [0] * len(parents)
+    for j in range(len(parents)):
+        k, d = j, 0
+        while parents[k] >= 0:
+            k, d = parents[k], d + 1
+            if d > len(parents):
+                raise InputError("the skin's joints form a cycle")
+        depth[j] = d
+    if all(parents[j] < j for j in range(len(parents))):
+        return list(range(len(parents)))  # already parents first: keep the file's order
+    return sorted(range(len(parents)), key=lambda j: (depth[j], j))
+
+
+def _rigid(rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    out = np.tile(np.eye(4), (len(rotations), 1, 1))
+    out[:, :3, :3] = rotations
+    out[:, :3, 3] = translations
+    return out
+
+
+def _gltf_node_matrix(node) -> np.ndarray:
+    """A node's local transform (4, 4), column vectors, from ``matrix`` or its TRS."""
+    if node.matrix is not None:
+        matrix = np.asarray(node.matrix, dtype=np.float64)
+        if matrix.shape != (16,):
+            raise ValueError(f"node {node.name!r}: matrix needs 16 numbers, got {matrix.size}")
+        return matrix.reshape(4, 4).T  # column-major in the file
+    local = np.eye(4)
+    rotation = np.asarray(node.rotation if node.rotation is not None else [0, 0, 0, 1], dtype=np.float64)
+    norm = np.linalg.norm(rotation)
+    local[:3, :3] = Rotation.from_quat(rotation / norm if norm > 0 else [0, 0, 0, 1]).as_matrix()
+    local[:3, :3] *= np.asarray(node.scale if node.scale is not None else [1, 1, 1], dtype=np.float64)
+    local[:3, 3] = node.translation if node.translation is not None else [0, 0, 0]
+    return local
+
+
+class _GltfBuffers:
+    """The file's buffers (GLB chunk, files beside it, data URIs), read when an accessor needs them."""
+
+    def __init__(self, path: Path, gltf):
+        self.path, self.gltf, self.data = path, gltf, {}
+
+    def buffer(self, index: int) -> bytes:
+        if index not in self.data:
+            spec = self.gltf.buffers[index]
+            if spec.uri is None:
+                blob = self.gltf.binary_blob()
+                if blob is None:
+                    raise InputError(f"{self.path}: buffer {index} has no uri and the file no binary chunk")
+                self.data[index] = bytes(blob)
+            elif spec.uri.startswith("data:"):
+                import base64
+
+                self.data[index] = base64.b64decode(spec.uri.split(",", 1)[1])
+            else:
+                from urllib.parse import unquote
+
+                file = self.path.parent / unquote(spec.uri)
+                if not file.is_file():
+                    raise InputError(f"{self.path}: buffer file {spec.uri!r} is missing (looked for {file})")
+                self.data[index] = file.read_bytes()
+        return self.data[index]
+
+    def accessor(self, index: int) -> np.ndarray:
+        """Accessor ``index`` as (count, components) in its stored dtype; normalised integers as floats."""
+        spec = self.gltf.accessors[index]
+        dtype = np.dtype(_GLTF_COMPONENTS[spec.componentType]).newbyteorder("<")
+        width = _GLTF_WIDTHS[spec.type]
+        count = int(spec.count)
+        if spec.sparse is not None or spec.bufferView is None:
+            raise InputError(f"{self.path}: accessor {index} is sparse or has no bufferView; not supported here")
+        view = self.gltf.bufferViews[spec.bufferView]
+        data = self.buffer(view.buffer)
+        element = dtype.itemsize * width
+        stride = view.byteStride or element
+        start = (view.byteOffset or 0) + (spec.byteOffset or 0)
+        end = start + stride * (count - 1) + element if count else start
+        if count < 0 or start < 0 or end > len(data) or end > (view.byteOffset or 0) + view.byteLength:
+            raise InputError(f"{self.path}: accessor {index} reaches past the end of its buffer (truncated file?)")
+        raw = np.frombuffer(data, dtype=np.uint8, count=end - start, offset=start)
+        rows = np.lib.stride_tricks.as_strided(raw, shape=(count, element), strides=(stride, 1))
+        values = np.ascontiguousarray(rows).view(dtype).reshape(count, width)
+        if spec.normalized and np.issubdtype(dtype, np.integer):
+            return np.maximum(values.astype(np.float64) / np.iinfo(dtype).max, -1.0)
+        return values
+
+
+def _gltf_motion(path, gltf, buffers, animation, joint_nodes, parents, local_nodes, above, roots) -> Motion | None:
+    """The chosen animation's joint channels, resampled evenly; ``None`` where none moves a joint."""
+    animations = gltf.animations or []
+    if animation is None:
+        if not animations:
+            return None
+        chosen = animations[0]
+    elif isinstance(animation, int) and not isinstance(animation, bool):
+        if not 0 <= animation < len(animations):
+            raise InputError(f"{path}: animation {animation} asked for, the file has {len(animations)}")
+        chosen = animations[animation]
+    else:
+        found = [a for a in animations if a.name == str(animation)]
+        if not found:
+            listed = ", ".join(repr(a.name) for a in animations) or "none"
+            raise InputError(f"{path}: no animation named {animation!r}; animations: {listed}")
+        chosen = found[0]
+    is_joint = {n: k for k, n in enumerate(joint_nodes)}
+    tracks = []  # (joint, path, times, values, interpolation)
+    for channel in chosen.channels or []:
+        node, what = channel.target.node, channel.target.path
+        if node not in is_joint or what not in ("translation", "rotation"):
+            continue  # scale, morph weights and nodes outside the skin do not move the logic skeleton
+        sampler = chosen.samplers[channel.sampler]
+        times = buffers.accessor(sampler.input).astype(np.float64).reshape(-1)
+        values = buffers.accessor(sampler.output).astype(np.float64)
+        interpolation = (sampler.interpolation or "LINEAR").upper()
+        if interpolation == "CUBICSPLINE":
+            values = values[1::3]  # (in-tangent, value, out-tangent) per key
+        if len(times) == 0 or len(values) != len(times) or not np.all(np.isfinite(times)):
+            raise InputError(f"{path}: animation channel on node {node} ({what}) has mismatched keys and values")
+        if np.any(np.diff(times) < 0):
+            raise InputError(f"{path}: animation channel on node {node} ({what}) has keys out of time order")
+        tracks.append((is_joint[node], what, times, values, interpolation))
+    if not tracks:
+        return None
+    all_times = np.unique(np.concatenate([t[2] for t in tracks]))
+    start, end = float(all_times[0]), float(all_times[-1])
+    steps = np.diff(all_times)
+    step = float(steps[steps > 1e-6].min()) if np.any(steps > 1e-6) else 1.0 / 30.0
+    step = max(step, 1.0 / _GLTF_MAX_RATE)
+    frame_count = round((end - start) / step) + 1
+    times = start + step * np.arange(frame_count)
+
+    joint_count = len(joint_nodes)
+    translations = np.broadcast_to(local_nodes[joint_nodes][:, :3, 3], (frame_count, joint_count, 3)).copy()
+    base = local_nodes[joint_nodes][:, :3, :3]
+    base = base / np.linalg.norm(base, axis=1, keepdims=True)
+    rotations = np.broadcast_to(Rotation.from_matrix(base).as_quat(), (frame_count, joint_count, 4)).copy()
+    for joint, what, key_times, values, interpolation in tracks:
+        if what == "translation":
+            translations[:, joint] = _sample_linear(key_times, values[:, :3], times, interpolation == "STEP")
+        else:
+            rotations[:, joint] = _sample_quaternions(key_times, values[:, :4], times, interpolation == "STEP")
+    for r in roots:  # the nodes above the skeleton (an up-axis matrix) are part of the roots' motion
+        local = np.tile(np.eye(4), (frame_count, 1, 1))
+        local[:, :3, :3] = Rotation.from_quat(rotations[:, r]).as_matrix()
+        local[:, :3, 3] = translations[:, r]
+        world = above[int(r)] @ local
+        moved, linear, _ = decompose(world)
+        translations[:, r] = moved
+        rotations[:, r] = quaternions(linear)
+    return Motion(frame_time=step, translations=translations, rotations=rotations)
+
+
+def _sample_linear(key_times: np.ndarray, values: np.ndarray, times: np.ndarray, step: bool) -> np.ndarray:
+    if step:
+        index = np.clip(np.searchsorted(key_times, times, side="right") - 1, 0, len(key_times) - 1)
+        return values[index]
+    return np.stack([np.interp(times, key_times, values[:, c]) for c in range(values.shape[1])], axis=1)
+
+
+def _sample_quaternions(key_times: np.ndarray, values: np.ndarray, times: np.ndarray, step: bool) -> np.ndarray:
+    norms = np.linalg.norm(values, axis=1, keepdims=True)
+    if np.any(norms < 1e-12):
+        raise InputError("an animation rotation key is a zero quaternion")
+    values = values / norms
+    if step or len(key_times) == 1:
+        return _sample_linear(key_times, values, times, True)
+    from scipy.spatial.transform import Slerp
+
+    clipped = np.clip(times, key_times[0], key_times[-1])
+    keep = np.concatenate([[True], np.diff(key_times) > 0])  # Slerp needs increasing times
+    return Slerp(key_times[keep], Rotation.from_quat(values[keep]))(clipped).as_quat()
 
 
 # ------------------------------------------------------------------------------ forward kinematics
