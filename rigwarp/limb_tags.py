@@ -339,4 +339,3 @@ def _missing_message(logic: LogicSkeleton, missing: list[str], found: dict[str, 
         f"Name them with limb_joints={{'{example}': 'JOINT_NAME'}} or on the command line "
         f"--limb-joint {example}=JOINT_NAME"
     )
-

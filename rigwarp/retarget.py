@@ -14,7 +14,9 @@ direction scaled to the fitted bone length, so that every bone's world direction
 source's in every frame, also below joints with several children (hips, chest) whose fitted
 children are not a rigid rotation of the rest ones. The root translation is the source's scaled by
 the ratio of leg lengths (the ratio of hip heights in a standing pose), horizontally anchored at
-the rig's hip and vertically at the mesh's ground (its lowest point along the up axis).
+the rig's hip and vertically at the mesh's ground (its lowest point along the up axis). The source's
+root height is measured from the source's own ground, the lowest any of its joints comes in the
+frames retargeted (MakeHuman's ``tpose.bvh`` has its feet 8 units below the origin, a CMU file at 0).
 """
 
 from __future__ import annotations
@@ -97,10 +99,11 @@ def retarget_motion(
             ground = float(solid.origin[up]) + float(np.argmax(layers)) * solid.voxel_length
         else:
             ground = float(rig.positions[:, up].min())
+    source_ground = float(source_world_transforms(rig, frames)[:, :, up, 3].min())
     for r in roots:
         source = motion.translations[frames, r]
         anchored = rig.bind_transforms[r, :3, 3] + scale * (source - motion.translations[first, r])
-        anchored[:, up] = ground + scale * source[:, up]
+        anchored[:, up] = ground + scale * (source[:, up] - source_ground)
         translations[:, r] = anchored
     return JointAnimation(
         translations=translations,

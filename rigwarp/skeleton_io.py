@@ -192,9 +192,7 @@ def turn_up_axis(logic: LogicSkeleton, source: str, target: str) -> LogicSkeleto
         turn_quat = Rotation.from_matrix(turn)
         flat = Rotation.from_quat(motion.rotations.reshape(-1, 4))
         rotations = (turn_quat * flat * turn_quat.inv()).as_quat().reshape(motion.rotations.shape)
-        motion = Motion(
-            frame_time=motion.frame_time, translations=motion.translations @ turn.T, rotations=rotations
-        )
+        motion = Motion(frame_time=motion.frame_time, translations=motion.translations @ turn.T, rotations=rotations)
     return LogicSkeleton(
         joint_names=list(logic.joint_names),
         parents=logic.parents.copy(),
@@ -216,7 +214,8 @@ def detect_up_axis(logic: LogicSkeleton) -> str:
 
     The body's up direction is taken from the head over the feet: the first joint whose name holds
     ``head`` minus the mean of those naming a foot, ankle or toe (without such names: the axis of Y
-    and Z along which the leaves, head and feet among them, spread most). It is measured in the rest pose and in up to 64 frames spread over the motion,
+    and Z along which the leaves, head and feet among them, spread most). It is measured in the rest
+    pose and in up to 64 frames spread over the motion,
     each made a unit vector, and summed: a motion whose rest pose is lying but which plays standing
     (or the other way round) is read by its frames, as its frames are what plays. The larger of the
     sum's Y and Z parts names the axis; a body standing on its head along an axis still names that

@@ -79,13 +79,13 @@ def _names(logic: LogicSkeleton, found) -> tuple[str, dict[str, str], dict[str, 
             "makehuman/walk1.bvh",
             "Root",
             ("Head", "Hand_L", "Hand_R", "Foot_L", "Foot_R"),
-            (None, "Middle3_L_end", "Middle3_R_end", "Toe_L_end", "Toe_R_end"),
+            ("__Jaw", "Middle3_L_end", "Middle3_R_end", "Toe_L_end", "Toe_R_end"),
         ),
         (
             "makehuman/tpose.bvh",
             "root",
             ("head", "wrist.L", "wrist.R", "foot.L", "foot.R"),
-            (None, "finger3-3.L_end", "finger3-3.R_end", None, None),
+            ("special06.R", "finger3-3.L_end", "finger3-3.R_end", None, None),
         ),
     ],
 )
@@ -98,7 +98,10 @@ def test_limb_joints_of_shared_bvh_files(shared_data, relative, hips, joints, en
     assert got_joints == dict(zip(LIMBS, joints, strict=True))
     for tag, expected in zip(LIMBS, ends, strict=True):
         end = found.ends[tag]
-        assert len(logic.children(end)) == 0, f"{tag} ends at {got_ends[tag]}, not a leaf"
+        if tag == "head":  # the head's end site, or (MakeHuman) the head bone's tail at the crown
+            assert end == found.joints[tag] or logic.parents[end] == found.joints[tag]
+        else:
+            assert len(logic.children(end)) == 0, f"{tag} ends at {got_ends[tag]}, not a leaf"
         assert found.joints[tag] in found.chain(logic, tag)
         if expected is not None:
             assert got_ends[tag] == expected
@@ -281,3 +284,84 @@ def test_bad_overrides_are_rejected():
         find_limb_joints(logic, {"right_hand": "LeftHand"})
     with pytest.raises(InputError, match=r"limb joints overlap: left_hand .* an ancestor of"):
         find_limb_joints(logic, {"right_hand": "digita1"})
+
+
+# ------------------------------------------------------------------ MakeHuman's head and its face
+
+
+def _makehuman(shared_data, name):
+    import warnings
+
+    from rigwarp.skeleton_io import load_skeleton
+
+    path = shared_data / "bvh" / "makehuman" / f"{name}.bvh"
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the Z-up warning is tested in test_skeleton_io
+        return load_skeleton(path)
+
+
+_FACE_WORDS = {"eye", "jaw", "tongue", "oculi", "oris", "levator", "risorius", "orbicularis", "temporalis"}
+
+
+@pytest.mark.parametrize("name, head, end", [("walk1", "Head", "__Jaw"), ("tpose", "head", "special06.R")])
+def test_head_chain_ends_at_the_head_not_the_face(shared_data, name, head, end):
+    """The head chain ends at the head bone's tail (the crown), not at an eye or the jaw below it; the
+    face joints are off the chain, hanging from the head, and the end is above every face joint."""
+    logic = _makehuman(shared_data, name)
+    tags = find_limb_joints(logic)
+    assert logic.joint_names[tags.joints["head"]] == head
+    assert logic.joint_names[tags.ends["head"]] == end
+    chain = tags.chain(logic, "head")
+    assert not logic.is_end_site[chain].any() and not logic.children(chain[-1]).size == 0
+    world = logic.world_rest_transforms()[:, :3, 3]
+    face = [
+        j for j, n in enumerate(logic.joint_names) if _FACE_WORDS & set(normalize_joint_name(n)[1]) and j not in chain
+    ]
+    assert face and world[tags.ends["head"], 1] >= world[face, 1].max() - 1e-9
+    head_index = tags.joints["head"]
+    for j in face:  # every face joint hangs below the head joint
+        k = j
+        while k >= 0 and k != head_index:
+            k = int(logic.parents[k])
+        assert k == head_index
+
+
+def test_limb_joint_head_override_takes_effect(shared_data):
+    """--limb-joint head=Neck moves the head chain's end to the neck's tail; a misspelt name lists close ones."""
+    logic = _makehuman(shared_data, "walk1")
+    named = find_limb_joints(logic, {"head": "Head"})
+    assert logic.joint_names[named.ends["head"]] == "__Jaw"
+    neck = find_limb_joints(logic, {"head": "Neck"})
+    assert logic.joint_names[neck.joints["head"]] == "Neck"
+    assert neck.ends["head"] != named.ends["head"]
+    assert logic.joint_names[neck.ends["head"]] in ("Neck", "Head")  # the neck ends where the head starts
+    with pytest.raises(InputError, match="'Haed' is not a joint of the skeleton; close names: Head"):
+        find_limb_joints(logic, {"head": "Haed"})
+
+
+def test_head_without_end_site_or_tail_ends_at_the_head():
+    """A head with only eye leaves (in front, barely above it) ends its chain at the head joint itself."""
+    names = ["Hips", "Spine", "Neck", "Head", "LeftEye", "RightEye", "LeftHand", "RightHand", "LeftFoot", "RightFoot"]
+    parents = np.array([-1, 0, 1, 2, 3, 3, 1, 1, 0, 0])
+    offsets = np.array(
+        [
+            [0, 10, 0],
+            [0, 3, 0],
+            [0, 3, 0],
+            [0, 1, 0],
+            [0.3, 0.4, 1],
+            [-0.3, 0.4, 1],
+            [5, 2, 0],
+            [-5, 2, 0],
+            [1, -10, 0],
+            [-1, -10, 0],
+        ],
+        dtype=float,
+    )
+    rest = np.tile(np.eye(4), (len(names), 1, 1))
+    rest[:, :3, 3] = offsets
+    logic = LogicSkeleton(names, parents, rest, np.zeros(len(names), dtype=bool))
+    tags = find_limb_joints(logic)
+    assert names[tags.ends["head"]] == "Head"

@@ -100,3 +100,114 @@ def test_retarget_without_motion_is_an_error():
     rig = fit(logic_skeleton(), geometric, limbs=_limbs(tips))
     with pytest.raises(InputError, match="no motion"):
         retarget_motion(rig)
+
+
+# ------------------------------------------------------- Z-up BVH motion on real characters, standing
+
+
+def _character_mesh(shared_data, name):
+    import inspect
+
+    from rigwarp.mesh_io import load_mesh
+
+    relative = {
+        "quaternius": "quaternius/Superhero_Male_FullBody.gltf",
+        "cesiumman": "khronos/CesiumMan.glb",
+        "makehuman": "makehuman/base.obj",
+    }[name]
+    path = shared_data / "characters" / relative
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    if name == "makehuman":  # only its `body` group: the helper groups fuse the legs
+        if "groups" not in inspect.signature(load_mesh).parameters:
+            pytest.skip("load_mesh cannot pick OBJ groups yet; base.obj as a whole has helper geometry")
+        return load_mesh(path, groups=["body"])
+    return load_mesh(path)
+
+
+def _forward(rig) -> np.ndarray:
+    """The character's front from its fitted feet (foot joint -> toe end), horizontal, unit."""
+    direction = np.zeros(3)
+    for tag in ("left_foot", "right_foot"):
+        end = rig.limb_joints[tag]
+        direction += rig.positions[end] - rig.positions[rig.parents[rig.parents[end]]]
+    direction[1] = 0.0
+    return direction / np.linalg.norm(direction)
+
+
+# tpose on Quaternius: posed height 0.899 of the bind pose's, whose fitted chest and hips turn by
+# 1.6-2.9 rad about the vertical (fit.py's least-squares orientation where the chest's and hips' fitted
+# children are nearly collinear, MHX's __Clavicle helpers) and whose toes reach below the ground.
+_FIT_STRETCHED = pytest.mark.xfail(strict=True, reason="bind pose stretched by the fit (fit.py), 0.899 of rest")
+
+
+@pytest.mark.parametrize("character", ["quaternius", "cesiumman", "makehuman"])
+@pytest.mark.parametrize("motion", ["walk1", "tpose"])
+def test_z_up_bvh_animates_standing(shared_data, character, motion, request):
+    """MakeHuman's Z-up walk1/tpose play upright on Y-up characters: at every frame the posed joints'
+    height is within 10% of the bind pose's, the feet stay below the hips, and the face and chest's end
+    bones (eyes, breasts) point to the character's front, not behind its back."""
+    import warnings
+
+    from rigwarp.pipeline import rig_to_usd
+
+    bvh = shared_data / "bvh" / "makehuman" / f"{motion}.bvh"
+    if not bvh.is_file():
+        pytest.skip(f"{bvh} not found")
+    if (character, motion) == ("quaternius", "tpose"):
+        request.applymarker(_FIT_STRETCHED)
+    mesh = _character_mesh(shared_data, character)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = rig_to_usd(mesh, bvh, None)
+    assert any("up axis was detected as Z" in str(w.message) for w in caught)
+    rig = result.rig
+    posed = world_animation(result.animation, rig.parents)[:, :, :3, 3]
+    rest_height = np.ptp(rig.positions[:, 1])
+    ratio = np.ptp(posed[:, :, 1], axis=1) / rest_height
+    assert ratio.min() > 0.9 and ratio.max() < 1.1, (ratio.min(), ratio.max())
+    hips = rig.limb_joints["hips"]
+    for tag in ("left_foot", "right_foot"):
+        assert (posed[:, rig.limb_joints[tag], 1] < posed[:, hips, 1]).all()
+    front = _forward(rig)
+    names = rig.joint_names
+    pairs = [(n, names[rig.parents[names.index(n)]]) for n in names if n.lower().rstrip("_end") in ("eye_l", "eye.l")]
+    pairs += [(n, names[rig.parents[names.index(n)]]) for n in ("breast.L_end", "breast.R_end") if n in names]
+    assert pairs
+    for end, start in pairs:
+        ahead = (posed[:, names.index(end)] - posed[:, names.index(start)]) @ front
+        assert (ahead > 0).all(), f"{end} behind {start} in frames {np.flatnonzero(ahead <= 0)}"
+
+
+def test_gltf_skin_rigs_another_mesh(shared_data, tmp_path):
+    """CesiumMan's skin and walk, as the skeleton, rig the demo mannequin and play its 48 frames standing."""
+    from pxr import Usd, UsdSkel
+
+    from rigwarp.pipeline import rig_to_usd
+    from rigwarp.scenes.mannequin import build_mannequin, load_demo_limbs
+
+    path = shared_data / "characters" / "khronos" / "CesiumMan.glb"
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    mannequin = build_mannequin(pose="demo")
+    limbs = {tag: tuple(float(c) for c in point) for tag, point in load_demo_limbs().items()}
+    # CesiumMan's joints are named by number (Skeleton_arm_joint_L__2_): its limbs are named here.
+    limb_joints = {
+        "head": "Skeleton_neck_joint_2",
+        "left_hand": "Skeleton_arm_joint_L__2_",
+        "right_hand": "Skeleton_arm_joint_R__3_",
+        "left_foot": "leg_joint_L_5",
+        "right_foot": "leg_joint_R_5",
+    }
+    out = tmp_path / "mannequin_cesium.usda"
+    result = rig_to_usd(mannequin.mesh, path, out, limbs=limbs, limb_joints=limb_joints)
+    assert result.rig.joint_count == 19
+    assert result.animation is not None and result.animation.frame_count == 48
+    assert result.animation.frames_per_second == pytest.approx(24.0, rel=1e-3)
+    posed = world_animation(result.animation, result.rig.parents)[:, :, :3, 3]
+    ratio = np.ptp(posed[:, :, 1], axis=1) / np.ptp(result.rig.positions[:, 1])
+    assert ratio.min() > 0.9 and ratio.max() < 1.1, (ratio.min(), ratio.max())
+    assert np.ptp(posed[:, result.rig.limb_joints["left_foot"], 2]) > 0.05 * np.ptp(result.rig.positions[:, 1])
+    stage = Usd.Stage.Open(str(out))
+    animation = next(UsdSkel.Animation(p) for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
+    assert len(animation.GetRotationsAttr().GetTimeSamples()) == 48

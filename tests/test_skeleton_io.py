@@ -13,11 +13,14 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from rigwarp.errors import InputError
+from rigwarp.scenes.mannequin import DEMO_BVH_PATH as DEMO_BVH_PATH_FOR_TESTS
 from rigwarp.skeleton_io import (
     BVH_CHANNELS,
+    detect_up_axis,
     load_skeleton,
     read_bvh,
     read_usd_skeleton,
+    turn_up_axis,
     world_positions,
     world_transforms,
 )
@@ -513,3 +516,161 @@ def test_random_hierarchies_round_trip(tmp_path, skeleton):
         else:
             expected = np.tile(np.eye(3), (len(rows), 1, 1))
         assert np.allclose(got, expected, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------ glTF skeletons
+
+
+def _gltf_character(shared_data, name):
+    characters = pytest.importorskip("benchmarks.characters")
+    path = (
+        shared_data
+        / "characters"
+        / {"cesiumman": "khronos/CesiumMan.glb", "quaternius": "quaternius/Superhero_Male_FullBody.gltf"}[name]
+    )
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    loader = {"cesiumman": characters.load_cesiumman, "quaternius": characters.load_quaternius}[name]
+    return path, loader(shared_data)
+
+
+@pytest.mark.parametrize("name, joint_count", [("cesiumman", 19), ("quaternius", 65)])
+def test_gltf_skin_is_a_skeleton(shared_data, name, joint_count):
+    """A glTF skin's joints, parents and bind pose (the skin's joint world positions) become the logic skeleton."""
+    path, character = _gltf_character(shared_data, name)
+    logic = load_skeleton(path)
+    assert logic.joint_count == joint_count
+    assert logic.joint_names == character.joint_names
+    np.testing.assert_array_equal(logic.parents, character.parents)
+    # The benchmark's independent reader composes node transforms; ours inverts the inverse bind matrices.
+    np.testing.assert_allclose(world_positions(logic), character.joint_positions, atol=1e-5)
+    assert not logic.is_end_site.any()
+
+
+def test_gltf_animation_frames(shared_data):
+    """CesiumMan's walk (keys every 1/24 s from 1/24 to 2 s) is 48 evenly spaced frames, standing Y up."""
+    path, _ = _gltf_character(shared_data, "cesiumman")
+    logic = load_skeleton(path)
+    assert logic.motion is not None
+    assert logic.motion.frame_count == 48
+    assert logic.motion.frame_time == pytest.approx(1 / 24, rel=1e-4)
+    rest = np.ptp(world_positions(logic)[:, 1])
+    heights = [np.ptp(world_positions(logic, f)[:, 1]) for f in range(logic.motion.frame_count)]
+    assert 0.9 * rest < min(heights) and max(heights) < 1.1 * rest
+    moved = np.abs(logic.motion.rotations - logic.motion.rotations[:1]).max()
+    assert moved > 0.05  # it walks: the joints turn over the frames
+    # Named animations are looked up; a wrong name lists the animations.
+    with pytest.raises(InputError, match="no animation named 'run'"):
+        load_skeleton(path, animation="run")
+    assert load_skeleton(path, animation=0).motion.frame_count == 48
+
+
+def test_gltf_without_animation_has_no_motion(shared_data):
+    path, _ = _gltf_character(shared_data, "quaternius")
+    assert load_skeleton(path).motion is None
+
+
+@pytest.mark.parametrize(
+    "payload, problem",
+    [
+        (b"not json", "cannot read the glTF skeleton"),
+        (b'{"asset": {"version": "2.0"}, "nodes": [{"name": "a"}]}', "has no skin"),
+        (b'{"asset": {"version": "2.0"}, "nodes": [{"name": "a"}], "skins": [{"joints": [4]}]}', "out of range"),
+        (
+            b'{"asset": {"version": "2.0"}, "nodes": [{"name": "a"}],'
+            b' "buffers": [{"uri": "gone.bin", "byteLength": 64}],'
+            b' "bufferViews": [{"buffer": 0, "byteLength": 64}],'
+            b' "accessors": [{"bufferView": 0, "componentType": 5126, "count": 1, "type": "MAT4"}],'
+            b' "skins": [{"joints": [0], "inverseBindMatrices": 0}]}',
+            "gone.bin' is missing",
+        ),
+    ],
+)
+def test_bad_gltf_skeleton_one_line_error(tmp_path, payload, problem):
+    """A broken glTF skeleton is one InputError line naming the file, never a traceback."""
+    path = tmp_path / "bad.gltf"
+    path.write_bytes(payload)
+    with pytest.raises(InputError, match=problem) as info:
+        load_skeleton(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_truncated_glb_is_an_input_error(shared_data, tmp_path):
+    path, _ = _gltf_character(shared_data, "cesiumman")
+    cut = tmp_path / "cut.glb"
+    cut.write_bytes(path.read_bytes()[:5000])
+    with pytest.raises(InputError, match=r"cut\.glb"):
+        load_skeleton(cut)
+
+
+# ------------------------------------------------------------------------------------------- up axis
+
+
+def _makehuman_bvh(shared_data, name):
+    path = shared_data / "bvh" / "makehuman" / f"{name}.bvh"
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    return path
+
+
+@pytest.mark.parametrize("name", ["walk1", "tpose"])
+def test_z_up_bvh_detected_and_turned(shared_data, name):
+    """MakeHuman's Z-up BVH files are detected (with a warning naming Z) and come out standing along +Y."""
+    path = _makehuman_bvh(shared_data, name)
+    raw = read_bvh(path)
+    assert detect_up_axis(raw) == "Z"
+    with pytest.warns(UserWarning, match="up axis was detected as Z"):
+        logic = load_skeleton(path)
+    for frame in (None, *range(logic.motion.frame_count)):
+        points = world_positions(logic, frame)
+        head = points[next(j for j, n in enumerate(logic.joint_names) if n.lower() == "head")]
+        feet = points[[j for j, n in enumerate(logic.joint_names) if n.lower().startswith("foot")]].mean(axis=0)
+        up = (head - feet) / np.linalg.norm(head - feet)
+        assert up[1] > 0.95  # hips to head along +Y
+        # Turned, not reshaped: the same distances between joints as in the file.
+        raw_points = world_positions(raw, frame)
+        np.testing.assert_allclose(
+            np.linalg.norm(points - points[0], axis=1), np.linalg.norm(raw_points - raw_points[0], axis=1), atol=1e-9
+        )
+    # Z up -> Y up keeps the file's -Y front as +Z, a Y-up asset's front.
+    eyes = [j for j, n in enumerate(logic.joint_names) if n.lower().startswith("eye")]
+    head = next(j for j, n in enumerate(logic.joint_names) if n.lower() == "head")
+    assert (world_positions(logic)[eyes, 2] > world_positions(logic)[head, 2]).all()
+
+
+def test_skeleton_up_overrides_detection(shared_data):
+    """skeleton_up='Z' turns without a warning; 'Y' keeps the file as it is; other values are an error."""
+    path = _makehuman_bvh(shared_data, "walk1")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        turned = load_skeleton(path, up_axis="z")
+        kept = load_skeleton(path, up_axis="Y")
+    np.testing.assert_allclose(kept.rest_transforms, read_bvh(path).rest_transforms)
+    np.testing.assert_allclose(world_positions(turned)[:, 1], world_positions(kept)[:, 2], atol=1e-9)
+    with pytest.raises(InputError, match="up axis must be 'Y', 'Z' or None"):
+        load_skeleton(path, up_axis="X")
+
+
+def test_y_up_files_are_not_turned(shared_data):
+    """The Y-up BVH files (CMU, the demo) are detected Y up and loaded without a warning."""
+    from rigwarp.scenes.mannequin import DEMO_BVH_PATH
+
+    paths = [DEMO_BVH_PATH, *sorted((shared_data / "bvh").glob("cmu*/*.bvh"))]
+    for path in paths:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            logic = load_skeleton(path)
+        np.testing.assert_array_equal(logic.rest_transforms, read_bvh(path).rest_transforms)
+
+
+def test_turn_up_axis_round_trip():
+    """Y -> Z -> Y gives the skeleton back; world positions turn as (x, y, z) -> (x, -z, y) going to Z up."""
+    logic = read_bvh(DEMO_BVH_PATH_FOR_TESTS)
+    there = turn_up_axis(logic, "Y", "Z")
+    back = turn_up_axis(there, "Z", "Y")
+    np.testing.assert_allclose(back.rest_transforms, logic.rest_transforms, atol=1e-12)
+    np.testing.assert_allclose(back.motion.translations, logic.motion.translations, atol=1e-9)
+    frame = logic.motion.frame_count // 2
+    a, b = world_positions(logic, frame), world_positions(there, frame)
+    np.testing.assert_allclose(b, np.stack([a[:, 0], -a[:, 2], a[:, 1]], axis=1), atol=1e-9)
+    assert turn_up_axis(logic, "Y", "Y") is logic
