@@ -1,10 +1,18 @@
 """Reading triangle meshes from files: OBJ, PLY, STL, OFF, glTF/GLB (via trimesh) and USD.
 
+OBJ and glTF/GLB are read by rigwarp itself so that the asset survives to the writers: polygons,
+UV sets, normals, vertex colours, materials with their textures and the source's parts (OBJ groups,
+glTF mesh nodes, USD Mesh prims) ride along on the :class:`~rigwarp.types.Mesh`, while the stages
+see the merged triangles only. Where that reader meets anything it does not expect, the file is
+read by the plain trimesh path instead (geometry only), whose checks name the bad line.
+
 Edge facts of a mesh (welding, holes, winding) are in :mod:`rigwarp.mesh_topology`.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import fnmatch
 import math
 import os
 import re
@@ -14,9 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .types import Mesh
+from .types import Material, Mesh, MeshPart, Primvar, Texture
 
 __all__ = [
+    "HELPER_GROUP_PATTERNS",
     "MESH_SUFFIXES",
     "as_mesh",
     "load_mesh",
@@ -27,38 +36,67 @@ _TRIMESH_SUFFIXES = {".obj", ".ply", ".stl", ".off", ".glb", ".gltf"}
 _USD_SUFFIXES = {".usd", ".usda", ".usdc", ".usdz"}
 MESH_SUFFIXES = tuple(sorted(_TRIMESH_SUFFIXES | _USD_SUFFIXES))
 
+HELPER_GROUP_PATTERNS = ("helper-*", "joint-*")
+"""Group names of proxy geometry left out by default: MakeHuman's fitting helpers (``helper-skirt``,
+``helper-tights``, hair, eyelashes...) and its 125 ``joint-*`` marker cubes. They are not the body:
+the skirt helper alone fuses the legs, putting the hips at the knees."""
 
-def load_mesh(path: str | os.PathLike) -> Mesh:
-    """Read a triangle mesh; every component of the file is kept.
 
-    glTF/GLB: all primitives are merged with their node transforms applied; skins and
-    animations are ignored. USD: every ``UsdGeom.Mesh`` on the stage is triangulated (fan) and
-    placed with its world transform. Polygons of other formats are triangulated by trimesh.
+def load_mesh(
+    path: str | os.PathLike,
+    *,
+    groups: list[str] | tuple[str, ...] | None = None,
+    exclude_groups: list[str] | tuple[str, ...] | None = None,
+) -> Mesh:
+    """Read a triangle mesh; every component of the file is kept, helper groups excepted.
+
+    glTF/GLB: all primitives are merged with their node transforms applied; each mesh node is a
+    part; skins and animations are ignored. USD: every ``UsdGeom.Mesh`` on the stage is
+    triangulated (fan) and placed with its world transform. OBJ: each group (``g``, else ``o``) is a
+    part; groups named like :data:`HELPER_GROUP_PATTERNS` are left out, and so are groups with no
+    vertex shared with the largest group that lie inside it (left out of ``faces`` only, so the
+    extraction does not see them, but written with the rest); each left-out group is named in one
+    warning. Polygons of other formats are triangulated by trimesh.
 
     Args:
         path: File with one of the suffixes in :data:`MESH_SUFFIXES`.
+        groups: Keep only the parts (OBJ groups, glTF mesh nodes or meshes, USD prim names) matching
+            one of these names or shell patterns (``"body"``, ``"helper-*"``); turns off the
+            automatic helper detection.
+        exclude_groups: Leave out the parts matching one of these names or patterns.
 
     Returns:
-        The mesh in the file's units, vertices (V, 3) float64 and faces (F, 3) int64.
+        The mesh in the file's units, vertices (V, 3) float64 and faces (F, 3) int64, with the
+        asset's polygons, UVs, normals, colours, materials and parts where the reader keeps them.
 
     Raises:
         InputError: If the file is missing or unreadable, of an unknown format, holds no
-            triangles, has out-of-range indices, non-finite coordinates, or zero extent.
+            triangles (or none in the chosen groups), has out-of-range indices, non-finite
+            coordinates, or zero extent.
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such mesh file")
     suffix = path.suffix.lower()
+    asset = None
     if suffix in _USD_SUFFIXES:
-        vertices, faces, up_axis, meters_per_unit = _read_usd(path)
+        vertices, faces, up_axis, meters_per_unit, asset = _read_usd(path)
     elif suffix in _TRIMESH_SUFFIXES:
-        vertices, faces = _read_trimesh(path)
         up_axis, meters_per_unit = "Y", None
+        asset = _read_asset(path)
+        if asset is None:
+            vertices, faces = _read_trimesh(path)
     else:
         raise InputError(
             f"{path}: unknown mesh format {suffix or '(no suffix)'!r}; use one of {', '.join(MESH_SUFFIXES)}"
         )
-    return as_mesh(vertices, faces, name=path.stem, up_axis=up_axis, meters_per_unit=meters_per_unit, source=path)
+    if asset is not None:
+        asset = _choose_parts(asset, path, groups, exclude_groups, detect_helpers=suffix == ".obj")
+        vertices, faces = asset.pop("vertices"), asset.pop("faces")
+    elif groups or exclude_groups:
+        warnings.warn(f"{path}: the file has no groups to choose from; --groups/--exclude-groups ignored", stacklevel=2)
+    mesh = as_mesh(vertices, faces, name=path.stem, up_axis=up_axis, meters_per_unit=meters_per_unit, source=path)
+    return dataclasses.replace(mesh, **asset) if asset else mesh
 
 
 def as_mesh(
@@ -347,11 +385,16 @@ def open_usd_stage(path: str | os.PathLike):
     return stage
 
 
-def _read_usd(path: Path) -> tuple[np.ndarray, np.ndarray, str, float | None]:
-    from pxr import Usd, UsdGeom
+def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
+    """Every UsdGeom.Mesh of the stage in world space, as an asset: one part per prim, its polygons,
+    its UV primvars (``texCoord2f``) and normals per corner (faceVarying, whatever the source's
+    interpolation, so that prims of different kinds merge), displayColor per vertex where authored so."""
+    from pxr import Sdf, Usd, UsdGeom
 
     stage = open_usd_stage(path)
-    all_vertices, all_faces, offset = [], [], 0
+    vertices_list, counts_list, corners_list, parts, offset, polygon_at = [], [], [], [], 0, 0
+    corner_values: dict[str, list] = {}  # primvar name -> per prim (C_prim, k) or None
+    normal_values, color_values = [], []
     time = Usd.TimeCode.Default()
     for prim in stage.Traverse():
         if not prim.IsA(UsdGeom.Mesh):
@@ -367,18 +410,718 @@ def _read_usd(path: Path) -> tuple[np.ndarray, np.ndarray, str, float | None]:
         indices = np.asarray(indices, dtype=np.int64)
         if counts.sum() != len(indices) or (counts < 3).any():
             raise InputError(f"{path}: {prim.GetPath()}: faceVertexCounts do not match faceVertexIndices")
+        if indices.min() < 0 or indices.max() >= len(points):
+            raise InputError(f"{path}: {prim.GetPath()}: a face vertex index is outside 0..{len(points) - 1}")
         world = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64)
         points = points @ world[:3, :3] + world[3, :3]  # Gf matrices act on row vectors
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        fan = [
-            np.stack([indices[s] * np.ones(n - 2, np.int64), indices[s + 1 : s + n - 1], indices[s + 2 : s + n]], 1)
-            for s, n in zip(starts, counts, strict=True)
-        ]
-        all_vertices.append(points)
-        all_faces.append(np.concatenate(fan) + offset)
+        prim_index = len(vertices_list)
+        api = UsdGeom.PrimvarsAPI(prim)
+        for primvar in api.GetPrimvars():
+            if primvar.GetTypeName() not in (Sdf.ValueTypeNames.TexCoord2fArray, Sdf.ValueTypeNames.Float2Array):
+                continue
+            values = _usd_corner_values(primvar, indices, counts, time)
+            if values is not None:
+                corner_values.setdefault(primvar.GetPrimvarName(), [None] * prim_index)
+                corner_values[primvar.GetPrimvarName()].append(values)
+        for table in corner_values.values():
+            table.extend([None] * (prim_index + 1 - len(table)))
+        normals = None
+        normals_primvar = api.GetPrimvar("normals")
+        if normals_primvar and normals_primvar.HasAuthoredValue():
+            normals = _usd_corner_values(normals_primvar, indices, counts, time)
+        elif mesh.GetNormalsAttr().HasAuthoredValue():
+            raw = np.asarray(mesh.GetNormalsAttr().Get(time), np.float64)
+            interp = mesh.GetNormalsInterpolation()
+            normals = raw[indices] if interp in ("vertex", "varying") and len(raw) == len(points) else (
+                raw if interp == "faceVarying" and len(raw) == len(indices) else None)
+        if normals is not None:
+            normals = normals @ np.linalg.inv(world[:3, :3])  # row vectors: n' = n M^-T
+            normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
+        normal_values.append(normals)
+        color = mesh.GetDisplayColorPrimvar()
+        colors = None
+        if color and color.HasAuthoredValue() and color.GetInterpolation() in ("vertex", "varying"):
+            raw = color.ComputeFlattened(time)
+            if raw is not None and len(raw) == len(points):
+                colors = np.asarray(raw, np.float64)
+        color_values.append(colors)
+        vertices_list.append(points)
+        counts_list.append(counts)
+        corners_list.append(indices + offset)
+        parts.append(MeshPart(prim.GetName(), np.arange(polygon_at, polygon_at + len(counts), dtype=np.int64)))
         offset += len(points)
-    if not all_faces:
+        polygon_at += len(counts)
+    if not vertices_list:
         raise InputError(f"{path}: the stage holds no UsdGeom.Mesh with triangles")
     up_axis = str(UsdGeom.GetStageUpAxis(stage))
     meters = UsdGeom.GetStageMetersPerUnit(stage) if stage.HasAuthoredMetadata("metersPerUnit") else None
-    return np.concatenate(all_vertices), np.concatenate(all_faces), up_axis, meters
+    corner_total = sum(len(c) for c in corners_list)
+
+    def merged(tables: list, width: int) -> Primvar:
+        values = np.concatenate([t if t is not None else np.zeros((len(c), width)) for t, c in
+                                 zip(tables, corners_list, strict=True)])
+        return Primvar(values, "faceVarying", np.arange(corner_total, dtype=np.int64))
+
+    color_sets = {}
+    if all(c is not None for c in color_values):
+        color_sets["displayColor"] = Primvar(np.concatenate(color_values), "vertex")
+    asset = dict(
+        vertices=np.concatenate(vertices_list),
+        polygon_counts=np.concatenate(counts_list),
+        polygon_indices=np.concatenate(corners_list),
+        uv_sets={name: merged(tables, 2) for name, tables in corner_values.items()},
+        normals=merged(normal_values, 3) if any(n is not None for n in normal_values) else None,
+        color_sets=color_sets,
+        materials=(),
+        polygon_materials=None,
+        parts=tuple(parts),
+    )
+    return None, None, up_axis, meters, asset
+
+
+def _usd_corner_values(primvar, indices: np.ndarray, counts: np.ndarray, time) -> np.ndarray | None:
+    """A primvar's values per face corner (C, k), or ``None`` for interpolations that carry none per corner."""
+    raw = primvar.ComputeFlattened(time)
+    if raw is None:
+        return None
+    values = np.asarray(raw, np.float64)
+    values = values.reshape(len(values), -1)
+    interpolation = primvar.GetInterpolation()
+    if interpolation == "faceVarying" and len(values) == len(indices):
+        return values
+    if interpolation in ("vertex", "varying") and len(values) > indices.max():
+        return values[indices]
+    if interpolation == "uniform" and len(values) == len(counts):
+        return np.repeat(values, counts, axis=0)
+    return None
+
+
+# ---------------------------------------------------------------------------------------------- the asset
+
+# An "asset" is a dict of the Mesh's asset fields plus "vertices" and "extract" (P,) bool, polygons
+# whose triangles go to ``faces``; readers fill it, _choose_parts filters it and builds ``faces``.
+
+
+class _Unexpected(Exception):
+    """The asset reader met something it does not handle; the plain trimesh path reads the file."""
+
+
+def _read_asset(path: Path) -> dict | None:
+    """The OBJ or glTF asset of ``path``, or ``None`` where the plain path must read it (other formats,
+    or a file the asset reader does not understand: the plain path then names what is wrong)."""
+    suffix = path.suffix.lower()
+    reader = {".obj": _read_obj_asset, ".glb": _read_gltf_asset, ".gltf": _read_gltf_asset}.get(suffix)
+    if reader is None:
+        return None
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            asset = reader(path)
+    except (_Unexpected, InputError, ValueError, TypeError, KeyError, IndexError, OverflowError, OSError,
+            AttributeError, MemoryError, UnicodeDecodeError):
+        return None  # warnings of a failed read are dropped with it
+    except Exception:  # pygltflib and json raise assorted types on malformed files
+        return None
+    for item in caught:
+        warnings.warn(item.message, stacklevel=4)
+    return asset
+
+
+def _fan(counts: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fan triangles of polygons: ``(triangles (F, 3) corner ids into corners, polygon of each (F,))``."""
+    counts = np.asarray(counts, np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    tri_counts = np.maximum(counts - 2, 0)
+    polygon = np.repeat(np.arange(len(counts)), tri_counts)
+    k = np.arange(int(tri_counts.sum())) - np.repeat(np.cumsum(tri_counts) - tri_counts, tri_counts)
+    first = starts[polygon]
+    return np.stack([first, first + k + 1, first + k + 2], axis=1), polygon
+
+
+def _matches(name: str, patterns) -> bool:
+    return any(fnmatch.fnmatchcase(name, p) or name == p for p in patterns)
+
+
+def _choose_parts(asset: dict, path: Path, groups, exclude_groups, *, detect_helpers: bool) -> dict:
+    """Drop the parts not wanted (helpers, ``exclude_groups``, outside ``groups``), compact the
+    vertices to those kept, and build the extraction's triangles. Warns once, naming the groups left out."""
+    parts: list[MeshPart] = list(asset["parts"])
+    names = [p.name for p in parts]
+    if groups:
+        missing = [g for g in groups if not any(_matches(n, [g]) for n in names)]
+        if missing:
+            raise InputError(f"{path}: no group matches {', '.join(map(repr, missing))}; the file's groups are "
+                             f"{', '.join(sorted(set(names))[:40])}")
+        dropped = [p for p in parts if not _matches(p.name, groups)]
+    else:
+        dropped = [p for p in parts if detect_helpers and _matches(p.name, HELPER_GROUP_PATTERNS)]
+    if exclude_groups:
+        dropped += [p for p in parts if _matches(p.name, exclude_groups) and p not in dropped]
+    kept = [p for p in parts if all(p is not d for d in dropped)]
+    if not kept:
+        raise InputError(f"{path}: every group was left out ({', '.join(sorted(set(names))[:40])}); choose with --groups")
+    counts, corners = asset["polygon_counts"], asset["polygon_indices"]
+    extract = np.ones(len(counts), bool)
+    inside = _inside_groups(asset["vertices"], counts, corners, kept) if detect_helpers and not groups else []
+    if dropped:
+        shown = sorted({p.name for p in dropped})
+        listed = ", ".join(_compress_names(shown))
+        warnings.warn(f"{path}: left out {len(shown)} helper/excluded groups: {listed} (choose with --groups)", stacklevel=3)
+    if inside:
+        for part in inside:
+            extract[part.polygons] = False
+        warnings.warn(
+            f"{path}: groups {', '.join(p.name for p in inside)} are apart from and inside the body: left out of the "
+            "skeleton extraction, written with the rest", stacklevel=3)
+    # Compact: keep the polygons of the kept parts, in part order, and the vertices they use.
+    keep_polygons = np.concatenate([p.polygons for p in kept]).astype(np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    new_counts = counts[keep_polygons]
+    # Corner ids of the kept polygons, in order: each polygon's start repeated, plus 0..count-1.
+    local = np.arange(int(new_counts.sum())) - np.repeat(np.cumsum(new_counts) - new_counts, new_counts)
+    corner_ids = np.repeat(starts[keep_polygons], new_counts) + local
+    old_corners = corners[corner_ids]
+    used, new_corners = np.unique(old_corners, return_inverse=True)
+    renumber = np.full(len(keep_polygons) and int(keep_polygons.max()) + 1 or 1, -1, np.int64)
+    renumber[keep_polygons] = np.arange(len(keep_polygons))
+    new_parts, at = [], 0
+    for part in kept:
+        new_parts.append(MeshPart(part.name, np.arange(at, at + len(part.polygons), dtype=np.int64), part.skinned))
+        at += len(part.polygons)
+
+    def primvar(pv: Primvar) -> Primvar:
+        if pv.interpolation == "vertex":
+            return Primvar(pv.values[used], "vertex")
+        return Primvar(pv.values, "faceVarying", np.asarray(pv.indices, np.int64)[corner_ids])
+
+    triangles, tri_polygon = _fan(new_counts, new_corners)
+    faces = new_corners[triangles].reshape(-1, 3)
+    faces = faces[extract[keep_polygons][tri_polygon]] if not extract.all() else faces
+    materials = asset.get("polygon_materials")
+    return dict(
+        vertices=asset["vertices"][used],
+        faces=faces,
+        polygon_counts=new_counts,
+        polygon_indices=new_corners.astype(np.int64),
+        uv_sets={k: primvar(v) for k, v in asset["uv_sets"].items()},
+        normals=None if asset.get("normals") is None else primvar(asset["normals"]),
+        color_sets={k: primvar(v) for k, v in asset["color_sets"].items()},
+        materials=tuple(asset["materials"]),
+        polygon_materials=None if materials is None else np.asarray(materials, np.int64)[keep_polygons],
+        parts=tuple(new_parts),
+        excluded_groups=tuple(sorted({p.name for p in dropped})),
+    )
+
+
+def _compress_names(names: list[str]) -> list[str]:
+    """``joint-a, joint-b, ...`` shown as ``joint-* (125)`` so that the warning stays one readable line."""
+    out, by_prefix = [], {}
+    for name in names:
+        by_prefix.setdefault(name.split("-")[0] if "-" in name else name, []).append(name)
+    for prefix, members in by_prefix.items():
+        out.extend(members if len(members) <= 3 else [f"{prefix}-* ({len(members)}: {members[0]}, ...)"])
+    return out
+
+
+def _winding_numbers(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Generalised winding number (Jacobson et al. 2013) of points (n, 3) for triangles (F, 3, 3): ~1 inside."""
+    out = np.zeros(len(points))
+    for start in range(0, len(points), 64):
+        a = triangles[None, :, 0] - points[start : start + 64, None]
+        b = triangles[None, :, 1] - points[start : start + 64, None]
+        c = triangles[None, :, 2] - points[start : start + 64, None]
+        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
+        det = np.einsum("...i,...i", a, np.cross(b, c))
+        div = la * lb * lc + np.einsum("...i,...i", a, b) * lc + np.einsum("...i,...i", b, c) * la \
+            + np.einsum("...i,...i", c, a) * lb
+        out[start : start + 64] = np.arctan2(det, div).sum(axis=1) / (2 * np.pi)
+    return out
+
+
+def _inside_groups(vertices, counts, corners, parts: list[MeshPart]) -> list[MeshPart]:
+    """Parts that share no vertex with the largest part and lie inside it (winding number > 0.5 at
+    90 % of a sample of their vertices): helper or inner geometry the skeleton should not see."""
+    if len(parts) < 2:
+        return []
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+
+    def part_vertices(part):
+        return np.unique(np.concatenate([corners[starts[i] : starts[i] + counts[i]] for i in part.polygons.tolist()]))
+
+    body = max(parts, key=lambda p: len(p.polygons))
+    body_vertices = part_vertices(body)
+    triangles, _ = _fan(counts[body.polygons], np.concatenate(
+        [corners[starts[i] : starts[i] + counts[i]] for i in body.polygons.tolist()]))
+    flat = np.concatenate([corners[starts[i] : starts[i] + counts[i]] for i in body.polygons.tolist()])
+    body_triangles = vertices[flat[triangles]]
+    if len(body_triangles) > 200_000:
+        return []  # the test costs points x triangles; big meshes are left as they are
+    lo, hi = vertices[body_vertices].min(axis=0), vertices[body_vertices].max(axis=0)
+    inside = []
+    for part in parts:
+        if part is body:
+            continue
+        mine = part_vertices(part)
+        if np.intersect1d(mine, body_vertices, assume_unique=True).size:
+            continue
+        points = vertices[mine]
+        if (points < lo).any() or (points > hi).any():
+            continue
+        sample = points[:: max(1, len(points) // 32)]
+        if np.mean(_winding_numbers(sample, body_triangles) > 0.5) >= 0.9:
+            inside.append(part)
+    return inside
+
+
+def _texture_or_warn(name: str, file: Path | None, data: bytes | None, mime: str, uv_set: str, source: Path):
+    """A :class:`Texture`, or ``None`` with a warning naming the file where it is missing."""
+    if data is None and (file is None or not file.is_file()):
+        warnings.warn(f"{source}: texture {file if file is not None else name} is missing; the material is written "
+                      "without it", stacklevel=2)
+        return None
+    return Texture(name=name, path=file, data=data, mime_type=mime, uv_set=uv_set)
+
+
+def _mime(name: str) -> str:
+    return "image/jpeg" if name.lower().endswith((".jpg", ".jpeg")) else "image/png"
+
+
+# ---------------------------------------------------------------------------------------------- OBJ
+
+
+def _obj_index(token: bytes, count: int) -> int:
+    index = int(token)
+    if index == 0 or index > count or -index > count:
+        raise _Unexpected
+    return index - 1 if index > 0 else count + index
+
+
+def _read_obj_asset(path: Path) -> dict:
+    """Read an OBJ with its groups, ``vt``/``vn`` per corner, vertex colours and MTL materials.
+
+    Raises:
+        _Unexpected: On any line the plain reader should judge (it names the problem).
+    """
+    data = path.read_bytes()
+    positions, colors, uvs, normals = [], [], [], []
+    counts, corner_v, corner_t, corner_n, polygon_group, polygon_material = [], [], [], [], [], []
+    group_ids: dict[str, int] = {}
+    material_ids: dict[str, int] = {}
+    libraries: list[str] = []
+    obj_name = group = None
+    current_group = -1
+    current_material = -1
+    has_t = has_n = False
+    for raw in data.split(b"\n"):
+        line = raw.strip()
+        if not line or line[:1] == b"#":
+            continue
+        head, _, rest = line.partition(b" ") if b" " in line else line.partition(b"\t")
+        rest = rest.strip()
+        if head == b"v":
+            values = [float(x) for x in rest.split()]
+            if len(values) < 3:
+                raise _Unexpected
+            positions.append(values[:3])
+            colors.append(values[3:6] if len(values) >= 6 else None)
+        elif head == b"vt":
+            values = [float(x) for x in rest.split()]
+            if not values:
+                raise _Unexpected
+            uvs.append((values + [0.0])[:2])
+        elif head == b"vn":
+            values = [float(x) for x in rest.split()]
+            if len(values) < 3:
+                raise _Unexpected
+            normals.append(values[:3])
+        elif head == b"f":
+            corners = rest.split()
+            if len(corners) < 3:
+                raise _Unexpected
+            if current_group < 0:
+                name = group or obj_name or path.stem
+                current_group = group_ids.setdefault(name, len(group_ids))
+            for corner in corners:
+                fields = corner.split(b"/")
+                corner_v.append(_obj_index(fields[0], len(positions)))
+                t = _obj_index(fields[1], len(uvs)) if len(fields) > 1 and fields[1] else -1
+                n = _obj_index(fields[2], len(normals)) if len(fields) > 2 and fields[2] else -1
+                has_t |= t >= 0
+                has_n |= n >= 0
+                corner_t.append(t)
+                corner_n.append(n)
+            counts.append(len(corners))
+            polygon_group.append(current_group)
+            polygon_material.append(current_material)
+        elif head in (b"g", b"o"):
+            name = rest.decode("utf-8", "replace") or None
+            if head == b"g":
+                group = name
+            else:
+                obj_name, group = name, None
+            current_group = -1
+        elif head == b"usemtl":
+            current_material = material_ids.setdefault(rest.decode("utf-8", "replace"), len(material_ids))
+        elif head == b"mtllib":
+            libraries.append(rest.decode("utf-8", "replace"))
+    if not counts or not positions:
+        raise _Unexpected
+    vertices = np.asarray(positions, np.float64)
+    if not np.isfinite(vertices).all():
+        raise _Unexpected
+    counts_a = np.asarray(counts, np.int64)
+    corner_v_a = np.asarray(corner_v, np.int64)
+    polygon_group_a = np.asarray(polygon_group, np.int64)
+    names = list(group_ids)
+    parts = tuple(MeshPart(names[g], np.flatnonzero(polygon_group_a == g)) for g in range(len(names)))
+
+    def face_varying(table, corner_ids, width):
+        values = np.asarray(table, np.float64).reshape(-1, width)
+        ids = np.asarray(corner_ids, np.int64)
+        if (ids < 0).any():  # corners without a value get an added zero row
+            values = np.vstack([values, np.zeros((1, width))])
+            ids = np.where(ids < 0, len(values) - 1, ids)
+        return Primvar(values, "faceVarying", ids)
+
+    uv_sets = {"st": face_varying(uvs, corner_t, 2)} if has_t else {}
+    normal_pv = None
+    if has_n:
+        normal_pv = face_varying(normals, corner_n, 3)
+        lengths = np.linalg.norm(normal_pv.values, axis=1, keepdims=True)
+        normal_pv = Primvar(np.where(lengths > 1e-20, normal_pv.values / np.maximum(lengths, 1e-20), 0.0),
+                            "faceVarying", normal_pv.indices)
+    color_sets = {}
+    if colors and all(c is not None for c in colors):
+        color_sets["displayColor"] = Primvar(np.asarray(colors, np.float64), "vertex")
+    materials = _read_mtl(path, libraries, list(material_ids))
+    return dict(
+        vertices=vertices,
+        polygon_counts=counts_a,
+        polygon_indices=corner_v_a,
+        uv_sets=uv_sets,
+        normals=normal_pv,
+        color_sets=color_sets,
+        materials=materials,
+        polygon_materials=np.asarray(polygon_material, np.int64) if material_ids else None,
+        parts=parts,
+    )
+
+
+def _read_mtl(path: Path, libraries: list[str], names: list[str]) -> tuple[Material, ...]:
+    """The materials ``names`` (in usemtl order) from the OBJ's MTL files; a plain grey one where not found."""
+    found: dict[str, dict] = {}
+    for library in libraries:
+        file = path.parent / library
+        if not file.is_file():
+            warnings.warn(f"{path}: material library {file} is missing; its materials are written plain", stacklevel=2)
+            continue
+        current = None
+        for raw in file.read_text("utf-8", "replace").splitlines():
+            words = raw.strip().split()
+            if not words or words[0].startswith("#"):
+                continue
+            key = words[0]
+            if key == "newmtl":
+                current = found.setdefault(" ".join(words[1:]), {})
+            elif current is None:
+                continue
+            elif key == "Kd" and len(words) >= 4:
+                current["kd"] = [float(x) for x in words[1:4]]
+            elif key == "d" and len(words) >= 2:
+                current["alpha"] = float(words[1])
+            elif key == "Tr" and len(words) >= 2:
+                current["alpha"] = 1.0 - float(words[1])
+            elif key == "Ns" and len(words) >= 2:
+                # Phong exponent to roughness, the Blender/three.js convention sqrt(2 / (Ns + 2)).
+                current.setdefault("roughness", math.sqrt(2.0 / (max(float(words[1]), 0.0) + 2.0)))
+            elif key == "Pr" and len(words) >= 2:
+                current["roughness"] = float(words[1])
+            elif key == "Pm" and len(words) >= 2:
+                current["metallic"] = float(words[1])
+            elif key in ("map_Kd", "map_Bump", "map_bump", "bump", "norm") and len(words) >= 2:
+                slot = "base" if key == "map_Kd" else "normal"
+                current[slot] = file.parent / words[-1]  # options (-bm 1 ...) come before the file name
+    materials = []
+    for name in names:
+        entry = found.get(name, {})
+        textures = {}
+        for slot in ("base", "normal"):
+            if slot in entry:
+                textures[slot] = _texture_or_warn(entry[slot].name, entry[slot], None, _mime(entry[slot].name), "st", path)
+        kd = entry.get("kd", [0.8, 0.8, 0.8])
+        materials.append(Material(
+            name=name,
+            base_color=(*[float(np.clip(v, 0, 1)) for v in kd], float(np.clip(entry.get("alpha", 1.0), 0, 1))),
+            metallic=float(np.clip(entry.get("metallic", 0.0), 0, 1)),
+            roughness=float(np.clip(entry.get("roughness", 0.5), 0, 1)),
+            base_color_texture=textures.get("base"),
+            normal_texture=textures.get("normal"),
+        ))
+    return tuple(materials)
+
+
+# ---------------------------------------------------------------------------------------------- glTF
+
+_GLTF_DTYPES = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_GLTF_WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+class _Json:
+    """Attribute access to a glTF JSON object (``node.mesh``), ``None`` for absent keys; lists wrapped alike.
+
+    pygltflib's typed load takes ~35 s for a 3.7 MB .gltf of animations (dataclass decoding); the
+    mesh reader needs plain JSON access only.
+    """
+
+    def __init__(self, data: dict):
+        if not isinstance(data, dict):
+            raise _Unexpected
+        self._data = data
+
+    def __getattr__(self, name: str):
+        value = self._data.get(name)
+        if isinstance(value, dict):
+            return _Json(value)
+        if isinstance(value, list):
+            return [_Json(v) if isinstance(v, dict) else v for v in value]
+        return value
+
+
+def _gltf_json(path: Path) -> tuple[_Json, bytes | None]:
+    """The glTF JSON and the GLB binary chunk (``None`` for .gltf)."""
+    import json
+    import struct
+
+    data = path.read_bytes()
+    blob = None
+    if data[:4] == b"glTF":
+        at, chunks = 12, {}
+        while at + 8 <= len(data):
+            length, kind = struct.unpack_from("<I4s", data, at)
+            chunks.setdefault(kind, data[at + 8 : at + 8 + length])
+            at += 8 + length + (-length % 4)
+        if b"JSON" not in chunks:
+            raise _Unexpected
+        text, blob = chunks[b"JSON"], chunks.get(b"BIN\x00")
+    else:
+        text = data
+    return _Json(json.loads(text.decode("utf-8"))), blob
+
+
+def _data_uri(uri: str) -> bytes:
+    import base64
+
+    header, _, payload = uri.partition(",")
+    return base64.b64decode(payload) if header.endswith(";base64") else payload.encode("latin-1")
+
+
+def _gltf_buffers(gltf, blob: bytes | None, path: Path) -> list[bytes]:
+    from urllib.parse import unquote
+
+    out = []
+    for buffer in gltf.buffers or []:
+        if buffer.uri is None:
+            out.append(blob or b"")
+        elif buffer.uri.startswith("data:"):
+            out.append(_data_uri(buffer.uri))
+        else:
+            out.append((path.parent / unquote(buffer.uri)).read_bytes())
+    return out
+
+
+def _gltf_accessor(gltf, buffers: list[bytes], index: int) -> np.ndarray:
+    """Accessor ``index`` as float64 (count, width) (normalised integers mapped to 0..1 / -1..1)."""
+    accessor = gltf.accessors[index]
+    dtype = np.dtype(_GLTF_DTYPES[accessor.componentType]).newbyteorder("<")
+    width = _GLTF_WIDTHS[accessor.type]
+    if accessor.bufferView is None:
+        values = np.zeros((accessor.count, width), dtype)
+    else:
+        view = gltf.bufferViews[accessor.bufferView]
+        data = buffers[view.buffer]
+        start = (view.byteOffset or 0) + (accessor.byteOffset or 0)
+        stride = view.byteStride or dtype.itemsize * width
+        if accessor.count and start + stride * (accessor.count - 1) + dtype.itemsize * width > len(data):
+            raise _Unexpected
+        values = np.ndarray((accessor.count, width), dtype, buffer=data, offset=start,
+                            strides=(stride, dtype.itemsize)).copy()
+    if accessor.sparse is not None:
+        raise _Unexpected  # morph-target style sparse base data: the plain path reads the geometry
+    out = values.astype(np.float64)
+    if accessor.normalized and dtype.kind in "iu":
+        out = out / np.iinfo(dtype).max
+        out = np.maximum(out, -1.0)
+    return out
+
+
+def _gltf_node_matrix(node) -> np.ndarray:
+    if node.matrix is not None:
+        return np.asarray(node.matrix, np.float64).reshape(4, 4).T  # column-major storage
+    from scipy.spatial.transform import Rotation
+
+    matrix = np.eye(4)
+    if node.rotation is not None:
+        matrix[:3, :3] = Rotation.from_quat(node.rotation).as_matrix()
+    if node.scale is not None:
+        matrix[:3, :3] = matrix[:3, :3] * np.asarray(node.scale, np.float64)
+    if node.translation is not None:
+        matrix[:3, 3] = node.translation
+    return matrix
+
+
+def _read_gltf_asset(path: Path) -> dict:
+    """Read a glTF/GLB: every mesh node a part (node transforms applied), TEXCOORD_n as ``st``/``stN``
+    (v flipped to USD's bottom-left origin), NORMAL, COLOR_n, materials and images."""
+    gltf, blob = _gltf_json(path)
+    if not gltf.meshes:
+        raise _Unexpected
+    buffers = _gltf_buffers(gltf, blob, path)
+    scene = gltf.scenes[gltf.scene or 0] if gltf.scenes else None
+    nodes = gltf.nodes or []
+    roots = scene.nodes if scene is not None else None
+    placed: list[tuple[int, np.ndarray]] = []
+    stack = [(int(r), np.eye(4), 0) for r in reversed(roots or list(range(len(nodes))))]
+    while stack:
+        node_id, parent, depth = stack.pop()
+        if depth > 256:
+            raise _Unexpected
+        node = nodes[node_id]
+        world = parent @ _gltf_node_matrix(node)
+        if node.mesh is not None:
+            placed.append((node_id, world))
+        stack.extend((int(c), world, depth + 1) for c in reversed(node.children or []))
+    if not placed:
+        raise _Unexpected
+    pieces = []  # per primitive: positions, normals|None, {set: uv}, {set: color}, triangles, material, part id
+    part_list: list[tuple[str, bool]] = []
+    for node_id, world in placed:
+        node = nodes[node_id]
+        mesh = gltf.meshes[node.mesh]
+        part_list.append((node.name or mesh.name or f"mesh{node.mesh}", node.skin is not None))
+        normal_matrix = np.linalg.inv(world[:3, :3]).T
+        for primitive in mesh.primitives:
+            if primitive.mode not in (None, 4):
+                continue  # points and lines carry no surface
+            attributes = primitive.attributes
+            if attributes.POSITION is None:
+                continue
+            positions = _gltf_accessor(gltf, buffers, attributes.POSITION)
+            count = len(positions)
+            if primitive.indices is not None:
+                indices = _gltf_accessor(gltf, buffers, primitive.indices).astype(np.int64).reshape(-1)
+            else:
+                indices = np.arange(count, dtype=np.int64)
+            indices = indices[: len(indices) // 3 * 3]
+            if len(indices) and (indices.min() < 0 or indices.max() >= count):
+                raise _Unexpected
+            positions = positions @ world[:3, :3].T + world[:3, 3]
+            normals = None
+            if attributes.NORMAL is not None:
+                normals = _gltf_accessor(gltf, buffers, attributes.NORMAL) @ normal_matrix.T
+                normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
+            uvs, colors = {}, {}
+            for n in range(8):
+                uv = getattr(attributes, f"TEXCOORD_{n}")
+                if uv is not None:
+                    values = _gltf_accessor(gltf, buffers, uv)
+                    uvs["st" if n == 0 else f"st{n}"] = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)
+                color = getattr(attributes, f"COLOR_{n}")
+                if color is not None:
+                    values = _gltf_accessor(gltf, buffers, color)
+                    if values.shape[1] == 3:
+                        values = np.hstack([values, np.ones((count, 1))])
+                    colors["displayColor" if n == 0 else f"color{n}"] = values
+            if np.linalg.det(world[:3, :3]) < 0:
+                indices = indices.reshape(-1, 3)[:, ::-1].reshape(-1)  # a mirroring node flips the winding
+            pieces.append((positions, normals, uvs, colors, indices.reshape(-1, 3), primitive.material,
+                           len(part_list) - 1))
+    if not pieces:
+        raise _Unexpected
+    offsets = np.cumsum([0] + [len(p[0]) for p in pieces])
+    vertices = np.concatenate([p[0] for p in pieces])
+    triangles = np.concatenate([p[4] + offsets[i] for i, p in enumerate(pieces)])
+    polygon_part = np.concatenate([np.full(len(p[4]), p[6]) for p in pieces])
+    polygon_material = np.concatenate([np.full(len(p[4]), -1 if p[5] is None else p[5]) for p in pieces])
+
+    def gather(key: str, width: int, fill: float) -> np.ndarray:
+        rows = []
+        for piece in pieces:
+            table = piece[2] if key.startswith("st") else piece[3]
+            rows.append(table.get(key, np.full((len(piece[0]), width), fill)))
+        return np.concatenate(rows)
+
+    uv_names = sorted({k for p in pieces for k in p[2]}, key=lambda k: (len(k), k))
+    color_names = sorted({k for p in pieces for k in p[3]}, key=lambda k: (k != "displayColor", k))
+    normals = None
+    if any(p[1] is not None for p in pieces):
+        # Pieces without normals get smooth ones of their own triangles, so the normals cover every vertex.
+        normals = np.concatenate([p[1] if p[1] is not None else _smooth_normals(p[0], p[4]) for p in pieces])
+    parts = tuple(MeshPart(name, np.flatnonzero(polygon_part == k), skinned)
+                  for k, (name, skinned) in enumerate(part_list) if (polygon_part == k).any())
+    return dict(
+        vertices=vertices,
+        polygon_counts=np.full(len(triangles), 3, np.int64),
+        polygon_indices=triangles.reshape(-1),
+        uv_sets={k: Primvar(gather(k, 2, 0.0), "vertex") for k in uv_names},
+        normals=None if normals is None else Primvar(normals, "vertex"),
+        color_sets={k: Primvar(gather(k, 4, 1.0), "vertex") for k in color_names},
+        materials=_gltf_materials(gltf, path, buffers),
+        polygon_materials=polygon_material.astype(np.int64),
+        parts=parts,
+    )
+
+
+def _gltf_materials(gltf, path: Path, buffers: list[bytes]) -> tuple[Material, ...]:
+    from urllib.parse import unquote
+
+    def texture(info, name_hint: str):
+        if info is None or info.index is None or info.index >= len(gltf.textures or []):
+            return None
+        source = gltf.textures[info.index].source
+        if source is None or source >= len(gltf.images or []):
+            return None
+        image = gltf.images[source]
+        uv_set = "st" if not info.texCoord else f"st{info.texCoord}"
+        if image.uri is not None and not image.uri.startswith("data:"):
+            file = path.parent / unquote(image.uri)
+            return _texture_or_warn(file.name, file, None, image.mimeType or _mime(file.name), uv_set, path)
+        if image.uri is not None:
+            data = _data_uri(image.uri)
+        elif image.bufferView is not None:
+            view = gltf.bufferViews[image.bufferView]
+            data = buffers[view.buffer][(view.byteOffset or 0) : (view.byteOffset or 0) + view.byteLength]
+        else:
+            return None
+        mime = image.mimeType or ("image/jpeg" if data[:2] == b"\xff\xd8" else "image/png")
+        return Texture(name=image.name or f"{name_hint}_{source}", data=bytes(data), mime_type=mime, uv_set=uv_set)
+
+    materials = []
+    for index, material in enumerate(gltf.materials or []):
+        pbr = material.pbrMetallicRoughness
+        name = material.name or f"material{index}"
+        materials.append(Material(
+            name=name,
+            base_color=tuple(float(v) for v in (pbr.baseColorFactor if pbr and pbr.baseColorFactor else (1, 1, 1, 1))),
+            metallic=float(pbr.metallicFactor if pbr and pbr.metallicFactor is not None else 1.0),
+            roughness=float(pbr.roughnessFactor if pbr and pbr.roughnessFactor is not None else 1.0),
+            double_sided=bool(material.doubleSided),  # JSON null/absent: single-sided
+            base_color_texture=texture(pbr.baseColorTexture if pbr else None, name),
+            normal_texture=texture(material.normalTexture, name),
+            metallic_roughness_texture=texture(pbr.metallicRoughnessTexture if pbr else None, name),
+        ))
+    return tuple(materials)
+
+
+def _smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (V, 3); vertices of no usable face get +Y."""
+    normals = np.zeros_like(vertices, dtype=np.float64)
+    if len(faces):
+        tri = vertices[faces]
+        face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        for corner in range(3):
+            np.add.at(normals, faces[:, corner], face_normals)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    good = length[:, 0] > 1e-20
+    normals[good] /= length[good]
+    normals[~good] = (0.0, 1.0, 0.0)
+    return normals

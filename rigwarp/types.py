@@ -40,13 +40,112 @@ __all__ = [
     "GeometricSkeleton",
     "JointAnimation",
     "LogicSkeleton",
+    "Material",
     "Mesh",
+    "MeshPart",
+    "Primvar",
     "Motion",
     "NodeKind",
     "Rig",
     "Segment",
+    "Texture",
     "VoxelGrid",
 ]
+
+
+@dataclass(frozen=True)
+class Primvar:
+    """Values carried per vertex or per polygon corner (UVs, normals, colours), as USD primvars are.
+
+    Attributes:
+        values: Shape (N, k), float64: k = 2 for UVs (``st``, origin at the image's bottom-left as in
+            USD and OBJ; glTF's top-left ``v`` is flipped on reading and writing), 3 for normals
+            (unit length) and RGB colours, 4 for RGBA colours (linear, 0..1).
+        interpolation: ``"vertex"`` (one row per mesh vertex, N = V, ``indices`` None) or
+            ``"faceVarying"`` (one value per corner of :attr:`Mesh.polygon_indices`, through ``indices``).
+        indices: Shape (C,), int64 rows of ``values`` per polygon corner; faceVarying only.
+    """
+
+    values: np.ndarray
+    interpolation: str = "vertex"
+    indices: np.ndarray | None = None
+
+    def per_corner(self, corner_vertices: np.ndarray) -> np.ndarray:
+        """Row of :attr:`values` for each polygon corner, shape (C,), given each corner's vertex (C,)."""
+        return np.asarray(corner_vertices, np.int64) if self.indices is None else np.asarray(self.indices, np.int64)
+
+
+@dataclass(frozen=True)
+class Texture:
+    """An image a material reads.
+
+    Attributes:
+        name: Image name (file name without folder where it came from a file).
+        path: The image file, where it is one (may be missing on disk: writers warn and leave it out).
+        data: The encoded image bytes, where the source embedded them (GLB, data URIs).
+        mime_type: ``"image/png"`` or ``"image/jpeg"``.
+        uv_set: Key of :attr:`Mesh.uv_sets` whose UVs sample it.
+    """
+
+    name: str
+    path: object | None = None  # pathlib.Path; typed loosely to keep this module free of IO imports
+    data: bytes | None = None
+    mime_type: str = "image/png"
+    uv_set: str = "st"
+
+    def read_bytes(self) -> bytes | None:
+        """The encoded image, from :attr:`data` or the file; ``None`` where neither is readable."""
+        if self.data is not None:
+            return self.data
+        try:
+            return None if self.path is None else open(self.path, "rb").read()
+        except OSError:
+            return None
+
+
+@dataclass(frozen=True)
+class Material:
+    """A metallic-roughness material (glTF's core model, which UsdPreviewSurface holds too).
+
+    Attributes:
+        name: Material name.
+        base_color: RGBA factor, shape (4,), linear 0..1 (multiplies ``base_color_texture``).
+        metallic, roughness: Factors 0..1.
+        double_sided: Whether back faces are drawn.
+        base_color_texture: sRGB colour (+ alpha) image, or ``None``.
+        normal_texture: Tangent-space normal map, or ``None``.
+        metallic_roughness_texture: Roughness in G, metalness in B (glTF's packing), or ``None``.
+    """
+
+    name: str
+    base_color: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 1.0)
+    metallic: float = 0.0
+    roughness: float = 0.5
+    double_sided: bool = False
+    base_color_texture: Texture | None = None
+    normal_texture: Texture | None = None
+    metallic_roughness_texture: Texture | None = None
+
+    @property
+    def textures(self) -> list[tuple[str, Texture]]:
+        """``(slot, texture)`` of the textures it has, slot one of base_color, normal, metallic_roughness."""
+        slots = ("base_color", "normal", "metallic_roughness")
+        return [(s, t) for s in slots if (t := getattr(self, f"{s}_texture")) is not None]
+
+
+@dataclass(frozen=True)
+class MeshPart:
+    """One mesh of the source (a glTF mesh node, an OBJ group, a USD Mesh prim), written back as its own mesh.
+
+    Attributes:
+        name: The source's name for it.
+        polygons: Indices into the mesh's polygons (:attr:`Mesh.polygon_counts`), shape (P_part,), int64.
+        skinned: Whether the source bound it to a skeleton; unskinned props are written unskinned, in place.
+    """
+
+    name: str
+    polygons: np.ndarray
+    skinned: bool = True
 
 
 @dataclass(frozen=True)
@@ -59,6 +158,18 @@ class Mesh:
         name: A label for messages and USD prim names (usually the file's stem).
         up_axis: ``"Y"`` or ``"Z"``, as the file declared it (Y where it said nothing).
         meters_per_unit: Scale of one mesh unit in metres, where the file said it, else ``None``.
+
+    The asset the file carried, for the writers (the stages work on ``vertices`` and ``faces`` only):
+
+        polygon_counts: Corners of each source polygon, shape (P,), int64; ``None`` when the
+            polygons are the triangles ``faces``.
+        polygon_indices: Vertex of each polygon corner, shape (C,) = sum of ``polygon_counts``, int64.
+        uv_sets: Primvar name (``"st"``, ``"st1"``...) -> :class:`Primvar` of (., 2) UVs.
+        normals: :class:`Primvar` of (., 3) unit normals as the file authored them, or ``None``.
+        color_sets: Name -> :class:`Primvar` of (., 3) / (., 4) colours; the first is the display colour.
+        materials: The materials; ``polygon_materials`` (P,) int64 indexes them (-1: none).
+        parts: The source's meshes; empty means one skinned part of every polygon.
+        excluded_groups: Names of source groups left out (helpers, ``exclude_groups``), for messages.
     """
 
     vertices: np.ndarray
@@ -66,6 +177,27 @@ class Mesh:
     name: str = "mesh"
     up_axis: str = "Y"
     meters_per_unit: float | None = None
+    polygon_counts: np.ndarray | None = None
+    polygon_indices: np.ndarray | None = None
+    uv_sets: dict = field(default_factory=dict)
+    normals: Primvar | None = None
+    color_sets: dict = field(default_factory=dict)
+    materials: tuple = ()
+    polygon_materials: np.ndarray | None = None
+    parts: tuple = ()
+    excluded_groups: tuple = ()
+
+    def polygons(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(counts (P,), corner vertices (C,))`` of the polygons to write: the source's, else the triangles."""
+        if self.polygon_counts is None:
+            return np.full(len(self.faces), 3, np.int64), np.asarray(self.faces, np.int64).reshape(-1)
+        return np.asarray(self.polygon_counts, np.int64), np.asarray(self.polygon_indices, np.int64)
+
+    def part_list(self) -> list[MeshPart]:
+        """:attr:`parts`, or one skinned part of every polygon named after the mesh."""
+        if self.parts:
+            return list(self.parts)
+        return [MeshPart(self.name, np.arange(len(self.polygons()[0]), dtype=np.int64), True)]
 
     @cached_property
     def bounds(self) -> np.ndarray:
