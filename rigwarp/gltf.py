@@ -45,8 +45,8 @@ from scipy.spatial.transform import Rotation
 from ._version import __version__
 from .errors import InputError
 from .transforms import decompose, quaternions
-from .types import JointAnimation, Mesh, Rig
-from .writing import check_asset, plain_metadata, replace_atomically
+from .types import JointAnimation, Material, Mesh, Rig
+from .writing import PartGeometry, check_asset, fan_triangles, plain_metadata, replace_atomically, split_parts, vertex_normals
 
 __all__ = ["GLTF_SUFFIXES", "accessor_array", "gltf_conversion", "read_gltf", "write_gltf"]
 
@@ -61,7 +61,7 @@ _COMPONENT_DTYPES = {
     pygltflib.UNSIGNED_INT: np.uint32,
     pygltflib.FLOAT: np.float32,
 }
-_TYPE_WIDTHS = {pygltflib.SCALAR: 1, pygltflib.VEC3: 3, pygltflib.VEC4: 4, pygltflib.MAT4: 16}
+_TYPE_WIDTHS = {pygltflib.SCALAR: 1, pygltflib.VEC2: 2, pygltflib.VEC3: 3, pygltflib.VEC4: 4, pygltflib.MAT4: 16}
 # Z-up to Y-up: (x, y, z) -> (x, z, -y), a rotation of -90 degrees about X.
 _Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
@@ -160,6 +160,13 @@ class _BufferBuilder:
             accessor.max = [cast(v) for v in flat.max(axis=0)]
         self.gltf.accessors.append(accessor)
         return len(self.gltf.accessors) - 1
+
+    def add_bytes(self, data: bytes) -> int:
+        """A buffer view (no accessor) of raw bytes, such as an encoded image; returns its index."""
+        self.gltf.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=self.length, byteLength=len(data)))
+        self.chunks.append(data + b"\x00" * (-len(data) % 4))
+        self.length += len(data) + (-len(data) % 4)
+        return len(self.gltf.bufferViews) - 1
 
     def blob(self) -> bytes:
         return b"".join(self.chunks)
@@ -316,14 +323,17 @@ def write_gltf(
         buffers=[],
         materials=[],
         animations=[],
+        images=[],
+        textures=[],
+        samplers=[],
     )
     if metadata:
         gltf.asset.extras = plain_metadata(metadata)
     buffer = _BufferBuilder(gltf)
 
     positions = scale * (vertices @ rotation.T)  # glTF's frame
-    _add_skinned_mesh(gltf, buffer, mesh, positions, faces, joint_indices, joint_weights, joint_count)
-    joint_nodes = _add_skeleton(gltf, buffer, rig, parents, scale, rotation, mesh.name)
+    mesh_nodes = _add_parts(gltf, buffer, mesh, positions, rotation, joint_indices, joint_weights, joint_count)
+    joint_nodes = _add_skeleton(gltf, buffer, rig, parents, scale, rotation, mesh.name, mesh_nodes)
 
     if animation is not None:
         _add_animation(gltf, buffer, animation, scale, rotation, joint_nodes, animation_name)
@@ -333,92 +343,164 @@ def write_gltf(
     return _save_atomically(gltf, blob, target)
 
 
-def _add_skinned_mesh(gltf, buffer, mesh: Mesh, positions, faces, joint_indices, joint_weights, joint_count) -> None:
-    """Mesh 0 with its material: positions (V, 3) [glTF units] and normals, JOINTS_k/WEIGHTS_k sets, indices."""
-    attributes = pygltflib.Attributes(
-        POSITION=buffer.add(
-            positions,
-            component_type=pygltflib.FLOAT,
-            accessor_type=pygltflib.VEC3,
-            target=pygltflib.ARRAY_BUFFER,
-            with_bounds=True,
-        ),
-        NORMAL=buffer.add(
-            _vertex_normals(positions, faces),
-            component_type=pygltflib.FLOAT,
-            accessor_type=pygltflib.VEC3,
-            target=pygltflib.ARRAY_BUFFER,
-        ),
-    )
-    joints, influence_weights = _influence_sets(joint_indices, joint_weights)
-    joint_component = pygltflib.UNSIGNED_BYTE if joint_count < 256 else pygltflib.UNSIGNED_SHORT
-    for k in range(joints.shape[1] // _INFLUENCES_PER_SET):
-        span = slice(k * _INFLUENCES_PER_SET, (k + 1) * _INFLUENCES_PER_SET)
-        setattr(
-            attributes,
-            f"JOINTS_{k}",
-            buffer.add(
-                joints[:, span],
-                component_type=joint_component,
-                accessor_type=pygltflib.VEC4,
-                target=pygltflib.ARRAY_BUFFER,
-            ),
-        )
-        setattr(
-            attributes,
-            f"WEIGHTS_{k}",
-            buffer.add(
-                influence_weights[:, span],
-                component_type=pygltflib.FLOAT,
-                accessor_type=pygltflib.VEC4,
-                target=pygltflib.ARRAY_BUFFER,
-            ),
-        )
-    index_accessor = buffer.add(
-        faces.reshape(-1),
-        component_type=pygltflib.UNSIGNED_INT,
-        accessor_type=pygltflib.SCALAR,
-        target=pygltflib.ELEMENT_ARRAY_BUFFER,
-    )
-    gltf.materials.append(
-        pygltflib.Material(
-            name="rigwarp_skin",
-            pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
-                baseColorFactor=list(_MESH_COLOR), metallicFactor=0.0, roughnessFactor=0.8
-            ),
-            doubleSided=False,
-        )
-    )
-    gltf.meshes.append(
-        pygltflib.Mesh(
-            name=mesh.name or "mesh",
-            primitives=[
-                pygltflib.Primitive(attributes=attributes, indices=index_accessor, material=0, mode=pygltflib.TRIANGLES)
-            ],
-        )
-    )
+def _add_parts(gltf, buffer, mesh: Mesh, positions, rotation, joint_indices, joint_weights, joint_count) -> list:
+    """One glTF mesh per part of ``mesh`` (one primitive per material), nodes 0..M-1.
 
-
-def _add_skeleton(gltf, buffer, rig: Rig, parents, scale: float, rotation, name: str) -> list[int]:
-    """Node 0 (the mesh), nodes 1..J the joints in rig order with their rest TRS, the skin and the scene.
+    Vertices are split where a faceVarying primvar (OBJ ``vt``/``vn`` per corner) differs between
+    corners of one vertex, since glTF keeps one value per vertex; each split copy keeps its vertex's
+    skin weights. Polygons are fan-triangulated (glTF holds triangles only).
 
     Returns:
-        The joints' node indices (1..J).
+        ``(node index, skinned)`` per part, in order.
+    """
+    normals = vertex_normals(mesh)
+    materials = _add_materials(gltf, buffer, mesh.materials) if mesh.materials else None
+    if materials is None:
+        gltf.materials.append(
+            pygltflib.Material(
+                name="rigwarp_skin",
+                pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
+                    baseColorFactor=list(_MESH_COLOR), metallicFactor=0.0, roughnessFactor=0.8
+                ),
+                doubleSided=False,
+            )
+        )
+    joints, influence_weights = _influence_sets(joint_indices, joint_weights)
+    joint_component = pygltflib.UNSIGNED_BYTE if joint_count < 256 else pygltflib.UNSIGNED_SHORT
+    uv_names = list(mesh.uv_sets)
+    sets = [("uv", name, mesh.uv_sets[name]) for name in uv_names] + [("normal", "normal", normals)]
+    sets += [("color", name, pv) for name, pv in mesh.color_sets.items()]
+    nodes = []
+    for part in split_parts(mesh):
+        # Split key per corner: the vertex plus the index of each faceVarying primvar.
+        columns = [part.vertex_ids[part.corners]]
+        for _kind, _name, pv in sets:
+            if pv.interpolation != "vertex":
+                columns.append(np.asarray(pv.indices, np.int64)[part.corner_ids])
+        keys = np.stack(columns, axis=1)
+        unique, first, corner_vertex = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        corner_vertex = corner_vertex.reshape(-1)
+        source = unique[:, 0]  # mesh vertex of each written vertex
+
+        def values_of(pv, column):
+            return np.asarray(pv.values)[source if pv.interpolation == "vertex" else unique[:, column]]
+
+        attributes = pygltflib.Attributes(
+            POSITION=buffer.add(positions[source], component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC3,
+                                target=pygltflib.ARRAY_BUFFER, with_bounds=True)
+        )
+        column = 1
+        uv_index = color_index = 0
+        for kind, _name, pv in sets:
+            values = values_of(pv, column)
+            column += pv.interpolation != "vertex"
+            if kind == "uv":
+                uv = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)  # glTF's v runs down the image
+                setattr(attributes, f"TEXCOORD_{uv_index}", buffer.add(
+                    uv, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC2, target=pygltflib.ARRAY_BUFFER))
+                uv_index += 1
+            elif kind == "normal":
+                turned = values @ rotation.T
+                turned /= np.maximum(np.linalg.norm(turned, axis=1, keepdims=True), 1e-20)
+                attributes.NORMAL = buffer.add(turned, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC3,
+                                               target=pygltflib.ARRAY_BUFFER)
+            else:
+                rgba = np.clip(values, 0.0, 1.0)
+                setattr(attributes, f"COLOR_{color_index}", buffer.add(
+                    rgba, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC4 if rgba.shape[1] == 4
+                    else pygltflib.VEC3, target=pygltflib.ARRAY_BUFFER))
+                color_index += 1
+        if part.skinned:
+            for k in range(joints.shape[1] // _INFLUENCES_PER_SET):
+                span = slice(k * _INFLUENCES_PER_SET, (k + 1) * _INFLUENCES_PER_SET)
+                setattr(attributes, f"JOINTS_{k}", buffer.add(
+                    joints[source, span], component_type=joint_component, accessor_type=pygltflib.VEC4,
+                    target=pygltflib.ARRAY_BUFFER))
+                setattr(attributes, f"WEIGHTS_{k}", buffer.add(
+                    influence_weights[source, span], component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC4,
+                    target=pygltflib.ARRAY_BUFFER))
+        triangles = fan_triangles(part.counts)
+        triangle_material = np.repeat(part.materials, np.maximum(part.counts - 2, 0))
+        primitives = []
+        for m in np.unique(triangle_material).tolist() if len(triangles) else [-1]:
+            chosen = corner_vertex[triangles[triangle_material == m]] if len(triangles) else np.zeros((0, 3), int)
+            index_accessor = buffer.add(chosen.reshape(-1), component_type=pygltflib.UNSIGNED_INT,
+                                        accessor_type=pygltflib.SCALAR, target=pygltflib.ELEMENT_ARRAY_BUFFER)
+            material = 0 if materials is None else (materials[m] if 0 <= m < len(materials) else None)
+            primitives.append(pygltflib.Primitive(attributes=attributes, indices=index_accessor, material=material,
+                                                  mode=pygltflib.TRIANGLES))
+        gltf.meshes.append(pygltflib.Mesh(name=part.name or "mesh", primitives=primitives))
+        nodes.append((len(gltf.meshes) - 1, part.skinned, part.name))
+    out = []
+    for mesh_index, skinned, name in nodes:
+        gltf.nodes.append(pygltflib.Node(name=name or "mesh", mesh=mesh_index, skin=0 if skinned else None))
+        out.append((len(gltf.nodes) - 1, skinned))
+    return out
+
+
+def _add_materials(gltf, buffer, materials) -> list[int]:
+    """glTF materials of the mesh's, their textures' images embedded in the buffer; returns their indices."""
+    import warnings
+
+    image_of: dict[int, int] = {}
+
+    def texture_info(texture, cls=pygltflib.TextureInfo):
+        if texture is None:
+            return None
+        if id(texture) not in image_of:
+            data = texture.read_bytes()
+            if data is None:
+                warnings.warn(f"texture {texture.path or texture.name} is missing; written without it", stacklevel=4)
+                return None
+            if not gltf.samplers:
+                gltf.samplers.append(pygltflib.Sampler(wrapS=pygltflib.REPEAT, wrapT=pygltflib.REPEAT))
+            view = buffer.add_bytes(data)
+            gltf.images.append(pygltflib.Image(name=texture.name, bufferView=view, mimeType=texture.mime_type))
+            gltf.textures.append(pygltflib.Texture(sampler=0, source=len(gltf.images) - 1))
+            image_of[id(texture)] = len(gltf.textures) - 1
+        uv = texture.uv_set
+        tex_coord = 0 if uv == "st" else int(uv[2:]) if uv[2:].isdigit() else 0
+        return cls(index=image_of[id(texture)], texCoord=tex_coord or None)
+
+    out = []
+    for material in materials:
+        material: Material
+        gltf.materials.append(pygltflib.Material(
+            name=material.name,
+            pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
+                baseColorFactor=[float(v) for v in material.base_color],
+                metallicFactor=float(material.metallic),
+                roughnessFactor=float(material.roughness),
+                baseColorTexture=texture_info(material.base_color_texture),
+                metallicRoughnessTexture=texture_info(material.metallic_roughness_texture),
+            ),
+            normalTexture=texture_info(material.normal_texture, pygltflib.NormalMaterialTexture),
+            doubleSided=bool(material.double_sided),
+        ))
+        out.append(len(gltf.materials) - 1)
+    return out
+
+
+def _add_skeleton(gltf, buffer, rig: Rig, parents, scale: float, rotation, name: str, mesh_nodes) -> list[int]:
+    """Joint nodes after the mesh nodes, in rig order with their rest TRS, the skin and the scene.
+
+    Returns:
+        The joints' node indices.
     """
     joint_count = rig.joint_count
     rest = _conjugate(rig.rest_transforms, scale, rotation)
     bind = _conjugate(rig.bind_transforms, scale, rotation)
     translations, quats, scales = _decompose(rest)
-    joint_nodes = list(range(1, joint_count + 1))
-    gltf.nodes.append(pygltflib.Node(name=name or "mesh", mesh=0, skin=0))
-    for j, name in enumerate(rig.joint_names):
-        node = pygltflib.Node(name=str(name))
+    first = len(gltf.nodes)
+    joint_nodes = list(range(first, first + joint_count))
+    for j, joint_name in enumerate(rig.joint_names):
+        node = pygltflib.Node(name=str(joint_name))
         _node_trs(node, translations[j], quats[j], scales[j])
         children = np.flatnonzero(parents == j)
         if len(children):
-            node.children = [int(c) + 1 for c in children]
+            node.children = [int(c) + first for c in children]
         gltf.nodes.append(node)
-    roots = [int(r) + 1 for r in np.flatnonzero(parents < 0)]
+    roots = [int(r) + first for r in np.flatnonzero(parents < 0)]
 
     inverse_bind = np.linalg.inv(bind)
     inverse_bind[:, 3, :] = (0.0, 0.0, 0.0, 1.0)  # exactly affine, as the validator checks
@@ -435,7 +517,7 @@ def _add_skeleton(gltf, buffer, rig: Rig, parents, scale: float, rotation, name:
             skeleton=roots[0] if len(roots) == 1 else None,
         )
     )
-    gltf.scenes.append(pygltflib.Scene(name=name or "scene", nodes=[0, *roots]))
+    gltf.scenes.append(pygltflib.Scene(name=name or "scene", nodes=[n for n, _ in mesh_nodes] + roots))
     return joint_nodes
 
 

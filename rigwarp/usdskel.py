@@ -31,12 +31,23 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 
 from .errors import InputError
 from .skin import nearest_bone_weights
 from .types import GeometricSkeleton, JointAnimation, Mesh, NodeKind, Rig
-from .writing import check_asset, check_mesh, check_output_path, plain_metadata, replace_atomically
+from .types import Material, Primvar
+from .writing import (
+    PartGeometry,
+    check_asset,
+    check_mesh,
+    check_output_path,
+    plain_metadata,
+    replace_atomically,
+    split_parts,
+    texture_files,
+    vertex_normals,
+)
 
 __all__ = [
     "USD_SUFFIXES",
@@ -178,6 +189,153 @@ def _define_mesh(stage: Usd.Stage, path: str, vertices: np.ndarray, faces: np.nd
     return mesh
 
 
+def _unique_name(name: str, taken: set[str]) -> str:
+    candidate, n = name, 1
+    while candidate in taken:
+        candidate, n = f"{name}_{n}", n + 1
+    taken.add(candidate)
+    return candidate
+
+
+def _define_polygon_mesh(stage: Usd.Stage, path: Sdf.Path, points: np.ndarray, part: PartGeometry) -> UsdGeom.Mesh:
+    """A Mesh prim of the part's polygons as the source had them (quads and n-gons kept)."""
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    points = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(points, dtype=np.float32))
+    mesh.CreatePointsAttr(points)
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(part.counts, dtype=np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(part.corners, dtype=np.int32)))
+    mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateExtentAttr(UsdGeom.Mesh.ComputeExtent(points))
+    return mesh
+
+
+def _part_values(primvar: Primvar, part: PartGeometry) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """``(values, indices or None, interpolation)`` of a mesh primvar restricted to a part."""
+    if primvar.interpolation == "vertex":
+        return np.asarray(primvar.values)[part.vertex_ids], None, UsdGeom.Tokens.vertex
+    used, indices = np.unique(np.asarray(primvar.indices)[part.corner_ids], return_inverse=True)
+    return np.asarray(primvar.values)[used], indices.astype(np.int32), UsdGeom.Tokens.faceVarying
+
+
+def _write_primvars(usd_mesh: UsdGeom.Mesh, mesh: Mesh, part: PartGeometry, normals: Primvar) -> None:
+    """UV sets (texCoord2f, indexed where faceVarying), normals (always) and colour sets of a part."""
+    api = UsdGeom.PrimvarsAPI(usd_mesh.GetPrim())
+    for name, uv in mesh.uv_sets.items():
+        values, indices, interpolation = _part_values(uv, part)
+        primvar = api.CreatePrimvar(_prim_name(name), Sdf.ValueTypeNames.TexCoord2fArray, interpolation)
+        primvar.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32)))
+        if indices is not None:
+            primvar.SetIndices(Vt.IntArray.FromNumpy(indices))
+    values, indices, interpolation = _part_values(normals, part)
+    if indices is not None:
+        values = values[indices]  # the normals attribute takes no indices: one per corner
+    usd_mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32)))
+    usd_mesh.SetNormalsInterpolation(interpolation)
+    for k, (name, colors) in enumerate(mesh.color_sets.items()):
+        values, indices, interpolation = _part_values(colors, part)
+        values = np.asarray(values, np.float32)
+        if k == 0:
+            primvar = usd_mesh.CreateDisplayColorPrimvar(interpolation)
+            primvar.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(values[:, :3])))
+            if indices is not None:
+                primvar.SetIndices(Vt.IntArray.FromNumpy(indices))
+            if values.shape[1] == 4 and (values[:, 3] < 1).any():
+                opacity = usd_mesh.CreateDisplayOpacityPrimvar(interpolation)
+                opacity.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(values[:, 3])))
+                if indices is not None:
+                    opacity.SetIndices(Vt.IntArray.FromNumpy(indices))
+            continue
+        type_name = Sdf.ValueTypeNames.Color4fArray if values.shape[1] == 4 else Sdf.ValueTypeNames.Color3fArray
+        primvar = api.CreatePrimvar(_prim_name(name), type_name, interpolation)
+        array = Vt.Vec4fArray if values.shape[1] == 4 else Vt.Vec3fArray
+        primvar.Set(array.FromNumpy(np.ascontiguousarray(values)))
+        if indices is not None:
+            primvar.SetIndices(Vt.IntArray.FromNumpy(indices))
+
+
+def _define_materials(
+    stage: Usd.Stage, scope_path: Sdf.Path, materials: Sequence[Material], files: Mapping[int, str]
+) -> list[UsdShade.Material]:
+    """One UsdPreviewSurface material per mesh material; each texture a UsdUVTexture reading its UV set
+    through a UsdPrimvarReader_float2, its file at the relative path in ``files`` (``id(texture)`` keys)."""
+    UsdGeom.Scope.Define(stage, scope_path)
+    out, taken = [], set()
+    for material in materials:
+        path = scope_path.AppendChild(_unique_name(_prim_name(material.name), taken))
+        usd_material = UsdShade.Material.Define(stage, path)
+        surface = UsdShade.Shader.Define(stage, path.AppendChild("PreviewSurface"))
+        surface.CreateIdAttr("UsdPreviewSurface")
+        red, green, blue, alpha = (float(v) for v in material.base_color)
+        surface.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(red, green, blue))
+        surface.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(alpha)
+        surface.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(float(material.metallic))
+        surface.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(float(material.roughness))
+        usd_material.CreateSurfaceOutput().ConnectToSource(surface.ConnectableAPI(), "surface")
+        readers: dict[str, UsdShade.Shader] = {}
+        for slot, texture in material.textures:
+            if id(texture) not in files:
+                continue
+            uv_set = _prim_name(texture.uv_set)
+            if uv_set not in readers:
+                reader = UsdShade.Shader.Define(stage, path.AppendChild(f"Reader_{uv_set}"))
+                reader.CreateIdAttr("UsdPrimvarReader_float2")
+                reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set(uv_set)
+                reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+                readers[uv_set] = reader
+            shader = UsdShade.Shader.Define(stage, path.AppendChild(f"Texture_{slot}"))
+            shader.CreateIdAttr("UsdUVTexture")
+            shader.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(files[id(texture)]))
+            shader.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(
+                readers[uv_set].ConnectableAPI(), "result"
+            )
+            for wrap in ("wrapS", "wrapT"):
+                shader.CreateInput(wrap, Sdf.ValueTypeNames.Token).Set("repeat")
+            shader.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(
+                "sRGB" if slot == "base_color" else "raw"
+            )
+            if slot == "base_color":
+                # The material's factor multiplies the texture, as in glTF.
+                shader.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(red, green, blue, alpha))
+                shader.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+                surface.GetInput("diffuseColor").ConnectToSource(shader.ConnectableAPI(), "rgb")
+            elif slot == "normal":
+                shader.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(2.0, 2.0, 2.0, 1.0))
+                shader.CreateInput("bias", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(-1.0, -1.0, -1.0, 0.0))
+                shader.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+                surface.CreateInput("normal", Sdf.ValueTypeNames.Normal3f).ConnectToSource(
+                    shader.ConnectableAPI(), "rgb"
+                )
+            else:  # glTF packs roughness in G and metalness in B
+                shader.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(
+                    Gf.Vec4f(1.0, float(material.roughness), float(material.metallic), 1.0)
+                )
+                shader.CreateOutput("g", Sdf.ValueTypeNames.Float)
+                shader.CreateOutput("b", Sdf.ValueTypeNames.Float)
+                surface.GetInput("roughness").ConnectToSource(shader.ConnectableAPI(), "g")
+                surface.GetInput("metallic").ConnectToSource(shader.ConnectableAPI(), "b")
+        out.append(usd_material)
+    return out
+
+
+def _bind_materials(usd_mesh: UsdGeom.Mesh, part: PartGeometry, materials: list[UsdShade.Material]) -> None:
+    """Bind the part's material, or one GeomSubset (family materialBind) per material where it has several."""
+    if not materials:
+        return
+    used = [int(m) for m in np.unique(part.materials) if 0 <= m < len(materials)]
+    if not used:
+        return
+    binding = UsdShade.MaterialBindingAPI.Apply(usd_mesh.GetPrim())
+    if len(used) == 1 and (part.materials == used[0]).all():
+        binding.Bind(materials[used[0]])
+        return
+    for m in used:
+        subset = binding.CreateMaterialBindSubset(
+            f"material_{m}", Vt.IntArray.FromNumpy(np.flatnonzero(part.materials == m).astype(np.int32))
+        )
+        UsdShade.MaterialBindingAPI.Apply(subset.GetPrim()).Bind(materials[m])
+
+
 # ---------------------------------------------------------------------------------------------- writing
 
 
@@ -281,21 +439,38 @@ def write_usd(
     skeleton.CreateBindTransformsAttr(_matrices(rig.bind_transforms))
     skeleton.CreateRestTransformsAttr(_matrices(rig.rest_transforms))
 
-    usd_mesh = _define_mesh(stage, str(root_path.AppendChild("Mesh")), vertices, faces)
-    _set_color(usd_mesh, _MESH_COLOR, _INSPECT_MESH_OPACITY if debug else None)
-    binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
-    binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
-    influence_count = joint_indices.shape[1]
-    flat_indices = Vt.IntArray.FromNumpy(np.ascontiguousarray(joint_indices.ravel()))
-    flat_weights = Vt.FloatArray.FromNumpy(np.ascontiguousarray(joint_weights.ravel()))
-    if not (
-        UsdSkel.NormalizeWeights(flat_weights, influence_count)
-        and UsdSkel.SortInfluences(flat_indices, flat_weights, influence_count)
-    ):
-        raise InputError("UsdSkel could not normalise or sort the joint weights")
-    binding.CreateJointIndicesPrimvar(False, influence_count).Set(flat_indices)
-    binding.CreateJointWeightsPrimvar(False, influence_count).Set(flat_weights)
-    binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+    parts = split_parts(mesh)
+    normals = vertex_normals(mesh)
+    materials = []
+    if mesh.materials:
+        materials = _define_materials(stage, root_path.AppendChild("Materials"), mesh.materials,
+                                      texture_files(mesh, target))
+    taken = {"Skeleton", "Materials", "Debug"}
+    for part in parts:
+        name = "Mesh" if len(parts) == 1 else _unique_name(_prim_name(part.name), taken)
+        usd_mesh = _define_polygon_mesh(stage, root_path.AppendChild(name), vertices[part.vertex_ids], part)
+        _write_primvars(usd_mesh, mesh, part, normals)
+        if not mesh.materials and not mesh.color_sets:
+            _set_color(usd_mesh, _MESH_COLOR, _INSPECT_MESH_OPACITY if debug else None)
+        elif debug:
+            usd_mesh.CreateDisplayOpacityPrimvar(UsdGeom.Tokens.constant).Set(Vt.FloatArray([_INSPECT_MESH_OPACITY]))
+        _bind_materials(usd_mesh, part, materials)
+        if not part.skinned:
+            continue  # an unskinned prop of the source stays a static mesh in place, bound to no joint
+        binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
+        binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
+        influence_count = joint_indices.shape[1]
+        rows = part.vertex_ids
+        flat_indices = Vt.IntArray.FromNumpy(np.ascontiguousarray(joint_indices[rows].ravel()))
+        flat_weights = Vt.FloatArray.FromNumpy(np.ascontiguousarray(joint_weights[rows].ravel()))
+        if not (
+            UsdSkel.NormalizeWeights(flat_weights, influence_count)
+            and UsdSkel.SortInfluences(flat_indices, flat_weights, influence_count)
+        ):
+            raise InputError("UsdSkel could not normalise or sort the joint weights")
+        binding.CreateJointIndicesPrimvar(False, influence_count).Set(flat_indices)
+        binding.CreateJointWeightsPrimvar(False, influence_count).Set(flat_weights)
+        binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
 
     if animation is not None:
         _define_animation(stage, skeleton, tokens, animation)

@@ -11,15 +11,19 @@ from __future__ import annotations
 
 import os
 import secrets
+import shutil
+import warnings
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
-from .types import JointAnimation, Mesh, Rig
+from .types import JointAnimation, Mesh, Primvar, Rig, Texture
 
 __all__ = [
+    "PartGeometry",
     "check_animation",
     "check_asset",
     "check_mesh",
@@ -28,6 +32,9 @@ __all__ = [
     "check_weights",
     "plain_metadata",
     "replace_atomically",
+    "split_parts",
+    "texture_files",
+    "vertex_normals",
 ]
 
 
@@ -185,3 +192,132 @@ def check_animation(animation: JointAnimation, joint_count: int) -> None:
         raise InputError(f"animation.frames_per_second must be positive, got {animation.frames_per_second}")
     if np.any(np.linalg.norm(animation.rotations, axis=-1) < 1e-12):
         raise InputError("animation.rotations contains zero-length quaternions")
+
+
+# ---------------------------------------------------------------------------------------------- the asset
+
+
+@dataclass
+class PartGeometry:
+    """One part of a :class:`Mesh` as a writer needs it (see :attr:`Mesh.parts`).
+
+    Attributes:
+        name, skinned: As the part's.
+        vertex_ids: The mesh vertices it uses, shape (Vp,), int64, increasing.
+        counts: Corners per polygon (Pp,); ``corners`` (Cp,) their vertices as indices into ``vertex_ids``.
+        corner_ids: Each corner's index into the mesh's polygon corners (Cp,), for faceVarying primvars.
+        polygon_ids: The mesh polygons it holds (Pp,); ``materials`` (Pp,) their material (-1 none).
+    """
+
+    name: str
+    skinned: bool
+    vertex_ids: np.ndarray
+    counts: np.ndarray
+    corners: np.ndarray
+    corner_ids: np.ndarray
+    polygon_ids: np.ndarray
+    materials: np.ndarray
+
+
+def split_parts(mesh: Mesh) -> list[PartGeometry]:
+    """The mesh's parts with their polygons, each on its own compact vertex list (polygons as the
+    source had them; the triangles ``mesh.faces`` where it kept none)."""
+    counts, corners = mesh.polygons()
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    materials = (
+        np.full(len(counts), -1, np.int64) if mesh.polygon_materials is None else np.asarray(mesh.polygon_materials)
+    )
+    if not mesh.parts:  # one part of every vertex, so unused ones keep their rows (as before parts)
+        return [PartGeometry(mesh.name, True, np.arange(len(mesh.vertices)), counts, corners,
+                             np.arange(len(corners)), np.arange(len(counts)), materials)]
+    out = []
+    for part in mesh.part_list():
+        polygons = np.asarray(part.polygons, np.int64)
+        part_counts = counts[polygons]
+        local = np.arange(int(part_counts.sum())) - np.repeat(np.cumsum(part_counts) - part_counts, part_counts)
+        corner_ids = np.repeat(starts[polygons], part_counts) + local
+        vertex_ids, part_corners = np.unique(corners[corner_ids], return_inverse=True)
+        out.append(
+            PartGeometry(part.name, bool(part.skinned), vertex_ids, part_counts, part_corners.astype(np.int64),
+                         corner_ids, polygons, materials[polygons])
+        )
+    return [p for p in out if len(p.counts)]
+
+
+def fan_triangles(counts: np.ndarray) -> np.ndarray:
+    """Fan triangulation of polygons with ``counts`` (P,) corners: corner-id triangles (F, 3), int64."""
+    counts = np.asarray(counts, np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    tri_counts = np.maximum(counts - 2, 0)
+    polygon = np.repeat(np.arange(len(counts)), tri_counts)
+    k = np.arange(int(tri_counts.sum())) - np.repeat(np.cumsum(tri_counts) - tri_counts, tri_counts)
+    first = starts[polygon]
+    return np.stack([first, first + k + 1, first + k + 2], axis=1)
+
+
+def vertex_normals(mesh: Mesh) -> Primvar:
+    """The normals to write: the file's where it authored them, else smooth ones (area-weighted over
+    the triangles of every polygon, unit length; +Y where no face is usable), per vertex.
+
+    Validators (``NormalsExistChecker``) and renderers want normals authored, so they always are."""
+    if mesh.normals is not None:
+        return mesh.normals
+    counts, corners = mesh.polygons()
+    vertices = np.asarray(mesh.vertices, np.float64)
+    faces = corners[fan_triangles(counts)]
+    normals = np.zeros_like(vertices)
+    if len(faces):
+        tri = vertices[faces]
+        face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        for corner in range(3):
+            np.add.at(normals, faces[:, corner], face_normals)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    good = length[:, 0] > 1e-20
+    normals[good] /= length[good]
+    normals[~good] = (0.0, 1.0, 0.0)
+    return Primvar(normals, "vertex")
+
+
+def texture_files(mesh: Mesh, target: Path) -> dict[int, str]:
+    """Copy (or write, where embedded) every texture of the mesh's materials into ``<stem>_textures/``
+    beside ``target``; returns ``id(texture)`` -> the path relative to the target's folder.
+
+    A texture whose file is gone or unreadable is left out with a warning naming it."""
+    folder = target.parent / f"{target.stem}_textures"
+    out: dict[int, str] = {}
+    taken: set[str] = set()
+    for material in mesh.materials:
+        for _slot, texture in material.textures:
+            if id(texture) in out:
+                continue
+            data = texture.read_bytes() if texture.path is None else None
+            if texture.path is None and data is None or texture.path is not None and not Path(texture.path).is_file():
+                warnings.warn(f"texture {texture.path or texture.name} of material {material.name!r} is missing; "
+                              "written without it", stacklevel=3)
+                continue
+            name = _texture_file_name(texture, taken)
+            folder.mkdir(exist_ok=True)
+            try:
+                if texture.path is not None:
+                    shutil.copyfile(texture.path, folder / name)
+                else:
+                    (folder / name).write_bytes(data)
+            except OSError as exc:
+                warnings.warn(f"texture {texture.path or texture.name} could not be copied ({exc}); written without it",
+                              stacklevel=3)
+                continue
+            out[id(texture)] = f"./{folder.name}/{name}"
+    return out
+
+
+def _texture_file_name(texture: Texture, taken: set[str]) -> str:
+    base = Path(texture.path).name if texture.path is not None else str(texture.name or "texture")
+    stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in Path(base).stem) or "texture"
+    suffix = Path(base).suffix.lower() if texture.path is not None else ""
+    if suffix not in (".png", ".jpg", ".jpeg"):
+        suffix = ".jpg" if texture.mime_type == "image/jpeg" else ".png"
+    name, n = f"{stem}{suffix}", 1
+    while name in taken:
+        name, n = f"{stem}_{n}{suffix}", n + 1
+    taken.add(name)
+    return name
