@@ -85,7 +85,7 @@ def _cmd_inspect(args, say: _Printer) -> int:
     from .skeleton_io import load_skeleton
     from .usdskel import write_inspect_stage
 
-    mesh = load_mesh(args.mesh)
+    mesh = load_mesh(args.mesh, groups=args.groups, exclude_groups=args.exclude_groups)
     logic = load_skeleton(args.skeleton) if args.skeleton else None
     say(f"{args.mesh}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles, extent {mesh.extent:.4g}")
     _load_kernels(args.device, say)
@@ -135,6 +135,10 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
 
     if limbs is None:
         limbs = "auto" if not args.limbs or args.limbs == ["auto"] else parse_limbs(args.limbs)
+    if mesh is None and (getattr(args, "groups", None) or getattr(args, "exclude_groups", None)):
+        from .mesh_io import load_mesh
+
+        mesh = load_mesh(args.mesh, groups=args.groups, exclude_groups=args.exclude_groups)
     mesh_label = args.mesh if mesh is None else mesh.name
     say(f"rigging {mesh_label} with {args.skeleton if skeleton is None else skeleton.source}")
     _load_kernels(args.device, say)
@@ -281,6 +285,18 @@ def _add_rig_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preview", default=None, metavar="PNG", help="also render a front and side picture")
 
 
+def _add_group_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--groups", nargs="+", default=None, metavar="NAME",
+        help="keep only these mesh groups/parts (OBJ groups, glTF mesh nodes, USD prims; shell patterns "
+        "like 'body' or 'Body*'); default: all but helper groups (helper-*, joint-*)",
+    )
+    p.add_argument(
+        "--exclude-groups", nargs="+", default=None, metavar="NAME",
+        help="leave out these mesh groups/parts (names or shell patterns); default: none",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rigwarp", description=__doc__)
     parser.add_argument("--debug", action="store_true", help="show the full traceback of errors")
@@ -294,6 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--skeleton", default=None, help="BVH or USD file to be fitted: the proposal then matches `rig`'s exactly"
     )
+    _add_group_options(p)
     _add_common(p)
 
     p = sub.add_parser("rig", help="rig a mesh with a skeleton file and write UsdSkel")
@@ -307,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
         "partial list fixes those limbs and labels the rest",
     )
     p.add_argument("-o", "--output", required=True, help="output .usda / .usdc (UsdSkel) or .glb / .gltf")
+    _add_group_options(p)
     _add_common(p)
     _add_rig_options(p)
 

@@ -563,8 +563,9 @@ def _choose_parts(asset: dict, path: Path, groups, exclude_groups, *, detect_hel
     counts, corners = asset["polygon_counts"], asset["polygon_indices"]
     extract = np.ones(len(counts), bool)
     inside = _inside_groups(asset["vertices"], counts, corners, kept) if detect_helpers and not groups else []
-    if dropped:
-        shown = sorted({p.name for p in dropped})
+    reported = [p for p in dropped if not groups or _matches(p.name, exclude_groups or ())]
+    if reported:  # parts outside an explicit --groups were asked for: no warning
+        shown = sorted({p.name for p in reported})
         listed = ", ".join(_compress_names(shown))
         warnings.warn(f"{path}: left out {len(shown)} helper/excluded groups: {listed} (choose with --groups)", stacklevel=3)
     if inside:

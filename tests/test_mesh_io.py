@@ -189,3 +189,159 @@ def test_mesh_bounds_ignore_unused_vertices_and_are_computed_once():
     assert mesh.bounds is mesh.bounds and mesh.extent == 6.0
     every = as_mesh(box.vertices, box.faces)
     np.testing.assert_array_equal(every.bounds, mesh.bounds)
+
+
+# ---------------------------------------------------------------------------------------------- the asset
+
+PNG_BYTES = (  # a 1 x 1 PNG, enough for a texture file to copy and embed
+    b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x01\x00\x00\x00\x01\x08\x02\x00\x00\x00\x90wS\xde\x00\x00"
+    b"\x00\x0cIDATx\x9cc\xf8\xcf\xc0\x00\x00\x03\x01\x01\x00\xc9\xfe\x92\xef\x00\x00\x00\x00IEND\xaeB`\x82"
+)
+
+
+def write_asset_obj(folder, *, texture: bool = True, helper: bool = True):
+    """An OBJ of two quad boxes (groups ``body`` and ``arm``) with a ``vt`` per corner, a material with
+    a diffuse texture (``skin.png``, written where ``texture``) and a ``helper-skirt`` box spanning both.
+
+    Returns:
+        ``(path, uv of each face corner (C, 2) of body then arm, in file order)``.
+    """
+    lines, uvs, corner_uv = ["mtllib skin.mtl"], [], []
+    base = 0
+    rng = np.random.default_rng(3)
+    groups = [("body", (0, 0, 0), (1, 2, 1)), ("arm", (1.5, 1, 0), (2.5, 1.5, 0.5))]
+    if helper:
+        groups.append(("helper-skirt", (-0.5, -0.5, -0.5), (3, 0.5, 1.5)))
+    for name, lo, hi in groups:
+        box = trimesh.creation.box(bounds=[lo, hi])
+        corners = np.array(list(np.ndindex(2, 2, 2)))
+        points = np.where(corners, hi, lo)
+        lines += [f"v {x} {y} {z}" for x, y, z in points]
+        lines += [f"g {name}", "usemtl skin"]
+        quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+        for quad in quads:
+            refs = []
+            for corner in quad:
+                uvs.append(rng.random(2).round(4))
+                corner_uv.append(uvs[-1])
+                refs.append(f"{base + corner + 1}/{len(uvs)}")
+            lines.append("f " + " ".join(refs))
+        lines += [f"vt {u} {v}" for u, v in uvs[-24:]]
+        base += 8
+        del box
+    (folder / "asset.obj").write_text("\n".join(lines) + "\n")
+    (folder / "skin.mtl").write_text("newmtl skin\nKd 0.5 0.25 0.125\nd 1\nmap_Kd skin.png\n")
+    if texture:
+        (folder / "skin.png").write_bytes(PNG_BYTES)
+    # the vt lines come after the faces that use them, which OBJ allows only backwards: keep them first
+    text = (folder / "asset.obj").read_text().splitlines()
+    vts = [line for line in text if line.startswith("vt ")]
+    others = [line for line in text if not line.startswith("vt ")]
+    (folder / "asset.obj").write_text("\n".join(vts + others) + "\n")
+    body_arm = np.asarray(corner_uv[:48])
+    return folder / "asset.obj", body_arm
+
+
+def test_obj_asset_keeps_quads_uvs_groups_materials_and_drops_helpers(tmp_path):
+    """Quads, a vt per corner, groups as parts, the MTL texture; the helper group left out with a warning."""
+    path, corner_uv = write_asset_obj(tmp_path)
+    with pytest.warns(UserWarning, match="helper-skirt"):
+        mesh = load_mesh(path)
+    assert [p.name for p in mesh.parts] == ["body", "arm"]
+    assert mesh.excluded_groups == ("helper-skirt",)
+    np.testing.assert_array_equal(mesh.polygon_counts, np.full(12, 4))
+    assert mesh.faces.shape == (24, 3) and len(mesh.vertices) == 16  # the helper's vertices are gone
+    st = mesh.uv_sets["st"]
+    assert st.interpolation == "faceVarying"
+    np.testing.assert_allclose(st.values[st.indices], corner_uv)
+    (material,) = mesh.materials
+    assert material.base_color == pytest.approx((0.5, 0.25, 0.125, 1.0))
+    assert material.base_color_texture.read_bytes() == PNG_BYTES
+    np.testing.assert_array_equal(mesh.polygon_materials, np.zeros(12))
+    # The polygons' vertices are the triangles' ones: fan triangulation of each quad.
+    np.testing.assert_array_equal(mesh.faces[:2], mesh.polygon_indices[[[0, 1, 2], [0, 2, 3]]])
+
+
+def test_obj_groups_and_exclude_groups_choose_parts(tmp_path):
+    path, _ = write_asset_obj(tmp_path)
+    body = load_mesh(path, groups=["body"])
+    assert [p.name for p in body.parts] == ["body"] and len(body.vertices) == 8
+    np.testing.assert_allclose(body.bounds, [[0, 0, 0], [1, 2, 1]])
+    with pytest.warns(UserWarning, match="arm"):
+        no_arm = load_mesh(path, exclude_groups=["ar*"])
+    assert [p.name for p in no_arm.parts] == ["body"]
+    skirt = load_mesh(path, groups=["helper-*"])  # asked for by name: kept
+    assert [p.name for p in skirt.parts] == ["helper-skirt"]
+    with pytest.raises(InputError, match="no group matches 'leg'"):
+        load_mesh(path, groups=["leg"])
+
+
+def test_obj_missing_texture_is_a_warning_naming_it(tmp_path):
+    path, _ = write_asset_obj(tmp_path, texture=False, helper=False)
+    with pytest.warns(UserWarning, match="skin.png is missing"):
+        mesh = load_mesh(path)
+    assert mesh.materials[0].base_color_texture is None
+
+
+def test_obj_group_inside_the_body_is_left_out_of_the_extraction_only(tmp_path):
+    """A disconnected box inside the body: not in the triangles the stages see, but still a part to write."""
+    outer = trimesh.creation.box(extents=(2, 2, 2))
+    inner = trimesh.creation.box(extents=(0.5, 0.5, 0.5))
+    lines = [f"v {x} {y} {z}" for x, y, z in np.vstack([outer.vertices, inner.vertices])]
+    lines += ["g body"] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in outer.faces]
+    lines += ["g eye"] + [f"f {a + 9} {b + 9} {c + 9}" for a, b, c in inner.faces]
+    path = tmp_path / "inner.obj"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.warns(UserWarning, match="groups eye are apart from and inside the body"):
+        mesh = load_mesh(path)
+    assert [p.name for p in mesh.parts] == ["body", "eye"]
+    assert len(mesh.faces) == 12 and len(mesh.polygon_counts) == 24
+    assert mesh.faces.max() < 8
+
+
+def test_makehuman_base_obj_leaves_helpers_out(shared_data):
+    path = shared_data / "characters" / "makehuman" / "base.obj"
+    if not path.is_file():
+        pytest.skip("MakeHuman base.obj not in the shared data")
+    with pytest.warns(UserWarning, match=r"helper-\* \(13.*joint-\* \(125"):
+        mesh = load_mesh(path)
+    assert [p.name for p in mesh.parts] == ["body"]
+    assert "helper-skirt" in mesh.excluded_groups
+    assert (mesh.polygon_counts == 4).all() and len(mesh.polygon_counts) == 13378
+    assert mesh.uv_sets["st"].interpolation == "faceVarying"
+
+
+@pytest.mark.parametrize(
+    "relative", ["khronos/CesiumMan.glb", "quaternius/more/quaternius_UMM_Spacesuit.gltf"]
+)
+def test_gltf_asset_keeps_parts_uvs_normals_materials(shared_data, relative):
+    """Geometry equal to trimesh's merge; per part, UVs and normals equal to the source accessors."""
+    import pygltflib
+
+    from rigwarp.mesh_io import _read_trimesh
+
+    path = shared_data / "characters" / relative
+    if not path.is_file():
+        pytest.skip(f"{relative} not in the shared data")
+    mesh = load_mesh(path)
+    vertices, faces = _read_trimesh(path)
+    np.testing.assert_allclose(np.sort(mesh.vertices, axis=0), np.sort(vertices, axis=0), atol=1e-9)
+    assert len(mesh.faces) == len(faces)
+    gltf = pygltflib.GLTF2().load(str(path)) if path.suffix == ".glb" else None
+    source_nodes = [n for n in (gltf.nodes if gltf else []) if n.mesh is not None]
+    if gltf is not None:
+        from rigwarp.gltf import accessor_array
+
+        uv = np.concatenate([accessor_array(gltf, p.attributes.TEXCOORD_0)
+                             for n in source_nodes for p in gltf.meshes[n.mesh].primitives])
+        np.testing.assert_allclose(mesh.uv_sets["st"].values[:, 0], uv[:, 0], atol=1e-7)
+        np.testing.assert_allclose(mesh.uv_sets["st"].values[:, 1], 1.0 - uv[:, 1], atol=1e-7)
+        texture = mesh.materials[0].base_color_texture
+        image = gltf.images[gltf.textures[0].source]
+        view = gltf.bufferViews[image.bufferView]
+        blob = gltf.binary_blob()
+        assert texture.read_bytes() == blob[view.byteOffset : view.byteOffset + view.byteLength]
+    else:
+        assert [p.name for p in mesh.parts] == ["SpaceSuit_Body", "SpaceSuit_Feet", "SpaceSuit_Head", "SpaceSuit_Legs"]
+        assert len(mesh.materials) == 5
+    assert mesh.normals is not None and np.allclose(np.linalg.norm(mesh.normals.values, axis=1), 1.0)
