@@ -46,7 +46,14 @@ from ._version import __version__
 from .errors import InputError
 from .transforms import decompose, quaternions
 from .types import JointAnimation, Material, Mesh, Rig
-from .writing import PartGeometry, check_asset, fan_triangles, plain_metadata, replace_atomically, split_parts, vertex_normals
+from .writing import (
+    check_asset,
+    fan_triangles,
+    plain_metadata,
+    replace_atomically,
+    split_parts,
+    vertex_normals,
+)
 
 __all__ = ["GLTF_SUFFIXES", "accessor_array", "gltf_conversion", "read_gltf", "write_gltf"]
 
@@ -378,7 +385,7 @@ def _add_parts(gltf, buffer, mesh: Mesh, positions, rotation, joint_indices, joi
             if pv.interpolation != "vertex":
                 columns.append(np.asarray(pv.indices, np.int64)[part.corner_ids])
         keys = np.stack(columns, axis=1)
-        unique, first, corner_vertex = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        unique, corner_vertex = np.unique(keys, axis=0, return_inverse=True)
         corner_vertex = corner_vertex.reshape(-1)
         source = unique[:, 0]  # mesh vertex of each written vertex
 

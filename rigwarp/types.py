@@ -70,10 +70,6 @@ class Primvar:
     interpolation: str = "vertex"
     indices: np.ndarray | None = None
 
-    def per_corner(self, corner_vertices: np.ndarray) -> np.ndarray:
-        """Row of :attr:`values` for each polygon corner, shape (C,), given each corner's vertex (C,)."""
-        return np.asarray(corner_vertices, np.int64) if self.indices is None else np.asarray(self.indices, np.int64)
-
 
 @dataclass(frozen=True)
 class Texture:

@@ -30,6 +30,7 @@ __all__ = [
     "check_output_path",
     "check_rig",
     "check_weights",
+    "fan_triangles",
     "plain_metadata",
     "replace_atomically",
     "split_parts",

@@ -276,3 +276,89 @@ def test_shared_characters_pass_the_validator(validator, shared_data, tmp_path, 
     assert report.returncode == 0 and ": 0 errors" in report.stdout, report.stdout + report.stderr
     height = np.ptp(accessor_array(read_gltf(path), 0)[:, 1])
     assert 1.4 < height < 2.0  # metres, whatever the source units (MakeHuman is in decimetres)
+
+
+# ---------------------------------------------------------------------------------------------- the asset
+
+
+def _asset(tmp_path):
+    from rigwarp.mesh_io import load_mesh
+    from tests.test_mesh_io import write_asset_obj
+    from tests.test_usdskel import _make_rig, _make_weights
+
+    path, corner_uv = write_asset_obj(tmp_path, helper=False)
+    mesh = load_mesh(path)
+    return mesh, corner_uv, _make_rig(), _make_weights(len(mesh.vertices))
+
+
+def test_write_gltf_keeps_parts_uvs_normals_and_embedded_texture(tmp_path):
+    """One skinned mesh per OBJ group, vertices split at UV seams so every corner keeps its UV,
+    normals present, the material's texture embedded byte for byte; validator-clean where installed."""
+    mesh, corner_uv, rig, weights = _asset(tmp_path)
+    path = write_gltf(tmp_path / "asset.glb", rig, mesh, weights=weights)
+    gltf = read_gltf(path)
+    assert [m.name for m in gltf.meshes] == ["body", "arm"]
+    mesh_nodes = [n for n in gltf.nodes if n.mesh is not None]
+    assert [n.skin for n in mesh_nodes] == [0, 0]
+    starts = np.arange(0, 48, 4)
+    for k, gltf_mesh in enumerate(gltf.meshes):
+        (primitive,) = gltf_mesh.primitives
+        positions = accessor_array(gltf, primitive.attributes.POSITION)
+        uv = accessor_array(gltf, primitive.attributes.TEXCOORD_0)
+        normals = accessor_array(gltf, primitive.attributes.NORMAL)
+        np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-6)
+        triangles = accessor_array(gltf, primitive.indices).reshape(-1, 3)
+        # Each quad's fan (0, 1, 2), (0, 2, 3): corner UVs of the source, in the source's order.
+        quads = triangles.reshape(-1, 2, 3)[:, [0, 0, 0, 1], [0, 1, 2, 2]]
+        expected = corner_uv[np.concatenate([np.arange(s, s + 4) for s in starts[6 * k : 6 * k + 6]])]
+        got = uv[quads.reshape(-1)]
+        np.testing.assert_allclose(np.stack([got[:, 0], 1 - got[:, 1]], 1), expected, atol=1e-6)
+        source_points = mesh.vertices[mesh.polygon_indices[np.concatenate(
+            [np.arange(s, s + 4) for s in starts[6 * k : 6 * k + 6]])]]
+        np.testing.assert_allclose(positions[quads.reshape(-1)], source_points, atol=1e-6)
+    (material,) = gltf.materials
+    assert material.pbrMetallicRoughness.baseColorFactor == pytest.approx([0.5, 0.25, 0.125, 1.0])
+    image = gltf.images[gltf.textures[material.pbrMetallicRoughness.baseColorTexture.index].source]
+    view = gltf.bufferViews[image.bufferView]
+    assert gltf.binary_blob()[view.byteOffset : view.byteOffset + view.byteLength] == (tmp_path / "skin.png").read_bytes()
+
+
+def test_write_gltf_asset_passes_the_validator(validator, tmp_path):
+    mesh, _, rig, weights = _asset(tmp_path)
+    path = write_gltf(tmp_path / "asset.glb", rig, mesh, weights=weights)
+    report = _validate(path)
+    assert report.returncode == 0 and ": 0 errors, 0 warnings" in report.stdout, report.stdout + report.stderr
+
+
+@pytest.mark.parametrize(
+    "relative", ["khronos/CesiumMan.glb", "quaternius/more/quaternius_UMM_Spacesuit.gltf"]
+)
+def test_shared_gltf_round_trips_uvs_materials_and_parts(shared_data, tmp_path, relative):
+    """Read a shared glTF, write it rigged: the same meshes, UVs, normals and materials (values compared)."""
+    from rigwarp.mesh_io import load_mesh
+    from tests.test_usdskel import _make_rig, _make_weights
+
+    source = shared_data / "characters" / relative
+    if not source.is_file():
+        pytest.skip(f"{relative} not in the shared data")
+    mesh = load_mesh(source)
+    path = write_gltf(tmp_path / "out.glb", _make_rig(), mesh, weights=_make_weights(len(mesh.vertices)))
+    gltf = read_gltf(path)
+    assert [m.name for m in gltf.meshes] == [p.name for p in mesh.parts]
+    first = 0
+    for gltf_mesh, part in zip(gltf.meshes, mesh.parts, strict=True):
+        attributes = gltf_mesh.primitives[0].attributes
+        uv = accessor_array(gltf, attributes.TEXCOORD_0)
+        rows = np.unique(mesh.polygon_indices.reshape(-1, 3)[part.polygons])
+        np.testing.assert_allclose(uv[:, 0], mesh.uv_sets["st"].values[rows, 0], atol=1e-6)
+        np.testing.assert_allclose(1 - uv[:, 1], mesh.uv_sets["st"].values[rows, 1], atol=1e-6)
+        np.testing.assert_allclose(accessor_array(gltf, attributes.NORMAL), mesh.normals.values[rows], atol=1e-6)
+        first += len(rows)
+    assert [m.name for m in gltf.materials] == [m.name for m in mesh.materials]
+    for written, material in zip(gltf.materials, mesh.materials, strict=True):
+        assert written.pbrMetallicRoughness.baseColorFactor == pytest.approx(list(material.base_color))
+        if material.base_color_texture is not None:
+            image = gltf.images[gltf.textures[written.pbrMetallicRoughness.baseColorTexture.index].source]
+            view = gltf.bufferViews[image.bufferView]
+            blob = gltf.binary_blob()[view.byteOffset : view.byteOffset + view.byteLength]
+            assert blob == material.base_color_texture.read_bytes()

@@ -481,3 +481,107 @@ def test_add_skeleton_debug_prims_in_memory():
     assert stage.GetPrimAtPath(Sdf.Path("/World/Debug/Tree")).IsA(UsdGeom.BasisCurves)
     with pytest.raises(InputError, match="absolute prim path"):
         add_skeleton_debug_prims(stage, "relative", skeleton)
+
+
+# ---------------------------------------------------------------------------------------------- the asset
+
+
+def _asset_rig(tmp_path, **kwargs):
+    from rigwarp.mesh_io import load_mesh
+    from tests.test_mesh_io import write_asset_obj
+
+    path, corner_uv = write_asset_obj(tmp_path, **kwargs)
+    mesh = load_mesh(path, exclude_groups=["helper-*"])
+    return mesh, corner_uv, _make_rig(), _make_weights(len(mesh.vertices))
+
+
+def test_write_usd_keeps_parts_quads_uvs_normals_and_textured_material(tmp_path):
+    """Each OBJ group a skinned Mesh prim of quads with its corner UVs, normals and the part's weight rows;
+    the material a UsdPreviewSurface whose UsdUVTexture reads st from the copied texture."""
+    from pxr import UsdShade
+
+    mesh, corner_uv, rig, weights = _asset_rig(tmp_path)
+    out = tmp_path / "out" / "rigged.usda"
+    out.parent.mkdir()
+    write_usd(out, rig, mesh, weights=weights)
+    stage = Usd.Stage.Open(str(out))
+    root = stage.GetDefaultPrim()
+    body, arm = (UsdGeom.Mesh(root.GetChild(n)) for n in ("body", "arm"))
+    uvs = []
+    for usd_mesh, part in zip((body, arm), mesh.parts, strict=True):
+        assert list(usd_mesh.GetFaceVertexCountsAttr().Get()) == [4] * 6
+        primvar = UsdGeom.PrimvarsAPI(usd_mesh).GetPrimvar("st")
+        assert primvar.GetInterpolation() == UsdGeom.Tokens.faceVarying
+        uvs.append(np.asarray(primvar.ComputeFlattened()))
+        normals = np.asarray(usd_mesh.GetNormalsAttr().Get())
+        assert len(normals) == len(usd_mesh.GetPointsAttr().Get())
+        np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-6)
+        binding = UsdSkel.BindingAPI(usd_mesh)
+        assert binding.GetSkeletonRel().GetTargets() == [root.GetChild("Skeleton").GetPath()]
+        indices = np.asarray(binding.GetJointIndicesPrimvar().Get()).reshape(-1, INFLUENCE_COUNT)
+        rows = np.unique(mesh.polygon_indices[np.concatenate(
+            [np.arange(4 * p, 4 * p + 4) for p in part.polygons])])
+        np.testing.assert_array_equal(np.sort(indices, axis=1), np.sort(weights[0][rows], axis=1))
+        material, _ = UsdShade.MaterialBindingAPI(usd_mesh.GetPrim()).ComputeBoundMaterial()
+        assert material.GetPrim().GetName() == "skin"
+    np.testing.assert_allclose(np.concatenate(uvs), corner_uv, atol=1e-6)
+    texture = UsdShade.Shader(stage.GetPrimAtPath(material.GetPath().AppendChild("Texture_base_color")))
+    file = texture.GetInput("file").Get()
+    assert file.path == "./rigged_textures/skin.png"
+    assert (out.parent / "rigged_textures" / "skin.png").read_bytes() == (tmp_path / "skin.png").read_bytes()
+    reader = texture.GetInput("st").GetConnectedSources()[0][0].source
+    assert UsdShade.Shader(reader.GetPrim()).GetInput("varname").Get() == "st"
+    errors = _usd_validation_errors(stage)
+    assert errors == [], errors
+
+
+def _usd_validation_errors(stage):
+    try:
+        from pxr import UsdValidation
+    except ImportError:
+        return []
+    registry = UsdValidation.ValidationRegistry()
+    context = UsdValidation.ValidationContext(registry.GetOrLoadAllValidators())
+    return [e.GetMessage() for e in context.Validate(stage)]
+
+
+def test_write_usd_missing_texture_warns_and_writes_untextured(tmp_path):
+    with pytest.warns(UserWarning, match="skin.png is missing"):
+        mesh, _, rig, weights = _asset_rig(tmp_path, texture=False)
+    out = write_usd(tmp_path / "rigged.usda", rig, mesh, weights=weights)
+    stage = Usd.Stage.Open(str(out))
+    assert not stage.GetPrimAtPath(stage.GetDefaultPrim().GetPath().AppendPath("Materials/skin/Texture_base_color"))
+
+
+def test_write_usd_unskinned_part_stays_static(tmp_path):
+    import dataclasses
+
+    mesh, _, rig, weights = _asset_rig(tmp_path)
+    parts = (mesh.parts[0], dataclasses.replace(mesh.parts[1], skinned=False))
+    out = write_usd(tmp_path / "rigged.usda", rig, dataclasses.replace(mesh, parts=parts), weights=weights)
+    stage = Usd.Stage.Open(str(out))
+    arm = stage.GetDefaultPrim().GetChild("arm")
+    assert not arm.HasAPI(UsdSkel.BindingAPI) and stage.GetDefaultPrim().GetChild("body").HasAPI(UsdSkel.BindingAPI)
+
+
+def test_cesium_man_usd_keeps_texture_and_uvs(shared_data, tmp_path):
+    from pxr import UsdShade
+
+    from rigwarp.mesh_io import load_mesh
+
+    path = shared_data / "characters" / "khronos" / "CesiumMan.glb"
+    if not path.is_file():
+        pytest.skip("CesiumMan.glb not in the shared data")
+    mesh = load_mesh(path)
+    rig = _make_rig()
+    out = write_usd(tmp_path / "cesium.usda", rig, mesh, weights=_make_weights(len(mesh.vertices)))
+    stage = Usd.Stage.Open(str(out))
+    usd_mesh = UsdGeom.Mesh(stage.GetDefaultPrim().GetChild("Mesh"))
+    st = np.asarray(UsdGeom.PrimvarsAPI(usd_mesh).GetPrimvar("st").Get())
+    np.testing.assert_allclose(st, mesh.uv_sets["st"].values, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(usd_mesh.GetNormalsAttr().Get()), mesh.normals.values, atol=1e-6)
+    material, _ = UsdShade.MaterialBindingAPI(usd_mesh.GetPrim()).ComputeBoundMaterial()
+    file = UsdShade.Shader(stage.GetPrimAtPath(material.GetPath().AppendChild("Texture_base_color"))).GetInput("file")
+    written = (tmp_path / file.Get().path).read_bytes()
+    assert written == mesh.materials[0].base_color_texture.read_bytes()
+    assert _usd_validation_errors(stage) == []
