@@ -33,12 +33,10 @@ from groundtruth.characters import (
     Character,
     default_data_dir,
     extremities,
-    limb_owner_joints,
     load_cesiumman,
     load_makehuman,
     load_quaternius,
     major_joints,
-    subtree,
 )
 from groundtruth.judging import end_body_parts
 from rigwarp.auto_limbs import DEFAULT_THRESHOLD, LimbProposal, propose_limbs

@@ -234,7 +234,9 @@ def load_cases(
     """
     labels = _labels(characters, quick)
     data = None if data_dir is None else str(data_dir)
-    return [c for label in labels for c in _character_cases(label, seed, quick, None if cache is None else str(cache), data)]
+    return [
+        c for label in labels for c in _character_cases(label, seed, quick, None if cache is None else str(cache), data)
+    ]
 
 
 def _labels(characters: Sequence[str] | None, quick: bool) -> list[str]:
@@ -537,7 +539,7 @@ def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, m
         f"- major joints outside the body {sum(r.major_outside for r in rigged)}, all joints outside "
         f"{sum(r.joints_outside for r in rigged)} (summed over rigged cases)",
         "",
-        "Pickers: `auto` = `fit(limbs=\"auto\")`, a stop counts as not rigged; `tips` = the true tips (top of "
+        'Pickers: `auto` = `fit(limbs="auto")`, a stop counts as not rigged; `tips` = the true tips (top of '
         "the head, longest fingertip, toe tip) as point picks; `ends (ORACLE)` = the true end node of each "
         "limb by id, which no user has. Rates are over all cases of a row; errors over the rigged ones, in % "
         "of the standing height, pooled over the major joints. A joint is outside when its voxel and the 26 "

@@ -16,11 +16,12 @@ The data is third-party and never copied into the repository: every loader takes
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import struct
-from dataclasses import dataclass
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,11 +33,11 @@ from rigwarp.types import Mesh
 __all__ = [
     "ALL_CHARACTERS",
     "LIMB_TAGS",
+    "MAJOR_JOINT_NAMES",
+    "MAJOR_JOINT_TAGS",
     "MAKEHUMAN_TARGETS",
     "MESH2MOTION",
     "QUATERNIUS_MORE",
-    "MAJOR_JOINT_NAMES",
-    "MAJOR_JOINT_TAGS",
     "Character",
     "default_data_dir",
     "extremities",
@@ -354,9 +355,9 @@ def load_quaternius_more(label: str, data_dir: str | os.PathLike | None = None) 
             roots = [f"{f}1.{s}" for f in ("Index", "Middle", "Pinky")]
             position = np.mean([character.joint_positions[character.index(r)] for r in roots], axis=0)
             character = _restructured(
-                character, add=(f"Wrist.{s}", f"LowerArm.{s}", position), reparent=dict.fromkeys(
-                    [f"{f}1.{s}" for f in ("Index", "Middle", "Pinky", "Thumb")], f"Wrist.{s}"
-                )
+                character,
+                add=(f"Wrist.{s}", f"LowerArm.{s}", position),
+                reparent=dict.fromkeys([f"{f}1.{s}" for f in ("Index", "Middle", "Pinky", "Thumb")], f"Wrist.{s}"),
             )
     return character
 
@@ -686,12 +687,14 @@ def _weld(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
 # Every rigged human of the shared data
 # --------------------------------------------------------------------------------------------------
 
+def _load_makehuman_as(data_dir: str | os.PathLike | None, *, target: str, name: str) -> Character:
+    return load_makehuman(data_dir, target=target, name=name)
+
+
 ALL_CHARACTERS: dict[str, Callable[[str | os.PathLike | None], Character]] = {
     "makehuman": lambda d: load_makehuman(d),
     **{
-        f"makehuman-{short}": (lambda t, short: lambda d: load_makehuman(d, target=t, name=f"makehuman-{short}"))(
-            target, short
-        )
+        f"makehuman-{short}": functools.partial(_load_makehuman_as, target=target, name=f"makehuman-{short}")
         for short, target in (
             ("female", "caucasian-female-young"),
             ("male", "caucasian-male-young"),

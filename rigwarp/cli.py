@@ -297,12 +297,18 @@ def _add_rig_options(p: argparse.ArgumentParser) -> None:
 
 def _add_group_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--groups", nargs="+", default=None, metavar="NAME",
+        "--groups",
+        nargs="+",
+        default=None,
+        metavar="NAME",
         help="keep only these mesh groups/parts (OBJ groups, glTF mesh nodes, USD prims; shell patterns "
         "like 'body' or 'Body*'); default: all but helper groups (helper-*, joint-*)",
     )
     p.add_argument(
-        "--exclude-groups", nargs="+", default=None, metavar="NAME",
+        "--exclude-groups",
+        nargs="+",
+        default=None,
+        metavar="NAME",
         help="leave out these mesh groups/parts (names or shell patterns); default: none",
     )
 
@@ -326,9 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("rig", help="rig a mesh with a skeleton file and write UsdSkel")
     p.add_argument("mesh")
-    p.add_argument(
-        "--skeleton", required=True, help="BVH, USD or glTF/GLB file with the logic skeleton (and motion)"
-    )
+    p.add_argument("--skeleton", required=True, help="BVH, USD or glTF/GLB file with the logic skeleton (and motion)")
     p.add_argument(
         "--limbs",
         nargs="+",

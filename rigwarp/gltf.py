@@ -306,7 +306,7 @@ def write_gltf(
     """
     if weights is None:
         raise InputError("write_gltf needs skin weights (joint_indices, joint_weights); compute them with skin_weights")
-    target, vertices, faces, (joint_indices, joint_weights) = check_asset(
+    target, vertices, _faces, (joint_indices, joint_weights) = check_asset(
         path, GLTF_SUFFIXES, "glTF", mesh, rig, weights, animation
     )
     joint_count = rig.joint_count
@@ -389,12 +389,17 @@ def _add_parts(gltf, buffer, mesh: Mesh, positions, rotation, joint_indices, joi
         corner_vertex = corner_vertex.reshape(-1)
         source = unique[:, 0]  # mesh vertex of each written vertex
 
-        def values_of(pv, column):
+        def values_of(pv, column, source=source, unique=unique):
             return np.asarray(pv.values)[source if pv.interpolation == "vertex" else unique[:, column]]
 
         attributes = pygltflib.Attributes(
-            POSITION=buffer.add(positions[source], component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC3,
-                                target=pygltflib.ARRAY_BUFFER, with_bounds=True)
+            POSITION=buffer.add(
+                positions[source],
+                component_type=pygltflib.FLOAT,
+                accessor_type=pygltflib.VEC3,
+                target=pygltflib.ARRAY_BUFFER,
+                with_bounds=True,
+            )
         )
         column = 1
         uv_index = color_index = 0
@@ -403,39 +408,73 @@ def _add_parts(gltf, buffer, mesh: Mesh, positions, rotation, joint_indices, joi
             column += pv.interpolation != "vertex"
             if kind == "uv":
                 uv = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)  # glTF's v runs down the image
-                setattr(attributes, f"TEXCOORD_{uv_index}", buffer.add(
-                    uv, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC2, target=pygltflib.ARRAY_BUFFER))
+                setattr(
+                    attributes,
+                    f"TEXCOORD_{uv_index}",
+                    buffer.add(
+                        uv, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC2, target=pygltflib.ARRAY_BUFFER
+                    ),
+                )
                 uv_index += 1
             elif kind == "normal":
                 turned = values @ rotation.T
                 turned /= np.maximum(np.linalg.norm(turned, axis=1, keepdims=True), 1e-20)
-                attributes.NORMAL = buffer.add(turned, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC3,
-                                               target=pygltflib.ARRAY_BUFFER)
+                attributes.NORMAL = buffer.add(
+                    turned, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC3, target=pygltflib.ARRAY_BUFFER
+                )
             else:
                 rgba = np.clip(values, 0.0, 1.0)
-                setattr(attributes, f"COLOR_{color_index}", buffer.add(
-                    rgba, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC4 if rgba.shape[1] == 4
-                    else pygltflib.VEC3, target=pygltflib.ARRAY_BUFFER))
+                setattr(
+                    attributes,
+                    f"COLOR_{color_index}",
+                    buffer.add(
+                        rgba,
+                        component_type=pygltflib.FLOAT,
+                        accessor_type=pygltflib.VEC4 if rgba.shape[1] == 4 else pygltflib.VEC3,
+                        target=pygltflib.ARRAY_BUFFER,
+                    ),
+                )
                 color_index += 1
         if part.skinned:
             for k in range(joints.shape[1] // _INFLUENCES_PER_SET):
                 span = slice(k * _INFLUENCES_PER_SET, (k + 1) * _INFLUENCES_PER_SET)
-                setattr(attributes, f"JOINTS_{k}", buffer.add(
-                    joints[source, span], component_type=joint_component, accessor_type=pygltflib.VEC4,
-                    target=pygltflib.ARRAY_BUFFER))
-                setattr(attributes, f"WEIGHTS_{k}", buffer.add(
-                    influence_weights[source, span], component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC4,
-                    target=pygltflib.ARRAY_BUFFER))
+                setattr(
+                    attributes,
+                    f"JOINTS_{k}",
+                    buffer.add(
+                        joints[source, span],
+                        component_type=joint_component,
+                        accessor_type=pygltflib.VEC4,
+                        target=pygltflib.ARRAY_BUFFER,
+                    ),
+                )
+                setattr(
+                    attributes,
+                    f"WEIGHTS_{k}",
+                    buffer.add(
+                        influence_weights[source, span],
+                        component_type=pygltflib.FLOAT,
+                        accessor_type=pygltflib.VEC4,
+                        target=pygltflib.ARRAY_BUFFER,
+                    ),
+                )
         triangles = fan_triangles(part.counts)
         triangle_material = np.repeat(part.materials, np.maximum(part.counts - 2, 0))
         primitives = []
         for m in np.unique(triangle_material).tolist() if len(triangles) else [-1]:
             chosen = corner_vertex[triangles[triangle_material == m]] if len(triangles) else np.zeros((0, 3), int)
-            index_accessor = buffer.add(chosen.reshape(-1), component_type=pygltflib.UNSIGNED_INT,
-                                        accessor_type=pygltflib.SCALAR, target=pygltflib.ELEMENT_ARRAY_BUFFER)
+            index_accessor = buffer.add(
+                chosen.reshape(-1),
+                component_type=pygltflib.UNSIGNED_INT,
+                accessor_type=pygltflib.SCALAR,
+                target=pygltflib.ELEMENT_ARRAY_BUFFER,
+            )
             material = 0 if materials is None else (materials[m] if 0 <= m < len(materials) else None)
-            primitives.append(pygltflib.Primitive(attributes=attributes, indices=index_accessor, material=material,
-                                                  mode=pygltflib.TRIANGLES))
+            primitives.append(
+                pygltflib.Primitive(
+                    attributes=attributes, indices=index_accessor, material=material, mode=pygltflib.TRIANGLES
+                )
+            )
         gltf.meshes.append(pygltflib.Mesh(name=part.name or "mesh", primitives=primitives))
         nodes.append((len(gltf.meshes) - 1, part.skinned, part.name))
     out = []
@@ -472,18 +511,20 @@ def _add_materials(gltf, buffer, materials) -> list[int]:
     out = []
     for material in materials:
         material: Material
-        gltf.materials.append(pygltflib.Material(
-            name=material.name,
-            pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
-                baseColorFactor=[float(v) for v in material.base_color],
-                metallicFactor=float(material.metallic),
-                roughnessFactor=float(material.roughness),
-                baseColorTexture=texture_info(material.base_color_texture),
-                metallicRoughnessTexture=texture_info(material.metallic_roughness_texture),
-            ),
-            normalTexture=texture_info(material.normal_texture, pygltflib.NormalMaterialTexture),
-            doubleSided=bool(material.double_sided),
-        ))
+        gltf.materials.append(
+            pygltflib.Material(
+                name=material.name,
+                pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
+                    baseColorFactor=[float(v) for v in material.base_color],
+                    metallicFactor=float(material.metallic),
+                    roughnessFactor=float(material.roughness),
+                    baseColorTexture=texture_info(material.base_color_texture),
+                    metallicRoughnessTexture=texture_info(material.metallic_roughness_texture),
+                ),
+                normalTexture=texture_info(material.normal_texture, pygltflib.NormalMaterialTexture),
+                doubleSided=bool(material.double_sided),
+            )
+        )
         out.append(len(gltf.materials) - 1)
     return out
 

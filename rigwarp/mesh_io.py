@@ -432,8 +432,11 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
         elif mesh.GetNormalsAttr().HasAuthoredValue():
             raw = np.asarray(mesh.GetNormalsAttr().Get(time), np.float64)
             interp = mesh.GetNormalsInterpolation()
-            normals = raw[indices] if interp in ("vertex", "varying") and len(raw) == len(points) else (
-                raw if interp == "faceVarying" and len(raw) == len(indices) else None)
+            normals = (
+                raw[indices]
+                if interp in ("vertex", "varying") and len(raw) == len(points)
+                else (raw if interp == "faceVarying" and len(raw) == len(indices) else None)
+            )
         if normals is not None:
             normals = normals @ np.linalg.inv(world[:3, :3])  # row vectors: n' = n M^-T
             normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
@@ -458,8 +461,9 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
     corner_total = sum(len(c) for c in corners_list)
 
     def merged(tables: list, width: int) -> Primvar:
-        values = np.concatenate([t if t is not None else np.zeros((len(c), width)) for t, c in
-                                 zip(tables, corners_list, strict=True)])
+        values = np.concatenate(
+            [t if t is not None else np.zeros((len(c), width)) for t, c in zip(tables, corners_list, strict=True)]
+        )
         return Primvar(values, "faceVarying", np.arange(corner_total, dtype=np.int64))
 
     color_sets = {}
@@ -517,8 +521,19 @@ def _read_asset(path: Path) -> dict | None:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             asset = reader(path)
-    except (_Unexpected, InputError, ValueError, TypeError, KeyError, IndexError, OverflowError, OSError,
-            AttributeError, MemoryError, UnicodeDecodeError):
+    except (
+        _Unexpected,
+        InputError,
+        ValueError,
+        TypeError,
+        KeyError,
+        IndexError,
+        OverflowError,
+        OSError,
+        AttributeError,
+        MemoryError,
+        UnicodeDecodeError,
+    ):
         return None  # warnings of a failed read are dropped with it
     except Exception:  # pygltflib and json raise assorted types on malformed files
         return None
@@ -550,8 +565,10 @@ def _choose_parts(asset: dict, path: Path, groups, exclude_groups, *, detect_hel
     if groups:
         missing = [g for g in groups if not any(_matches(n, [g]) for n in names)]
         if missing:
-            raise InputError(f"{path}: no group matches {', '.join(map(repr, missing))}; the file's groups are "
-                             f"{', '.join(sorted(set(names))[:40])}")
+            raise InputError(
+                f"{path}: no group matches {', '.join(map(repr, missing))}; the file's groups are "
+                f"{', '.join(sorted(set(names))[:40])}"
+            )
         dropped = [p for p in parts if not _matches(p.name, groups)]
     else:
         dropped = [p for p in parts if detect_helpers and _matches(p.name, HELPER_GROUP_PATTERNS)]
@@ -559,7 +576,9 @@ def _choose_parts(asset: dict, path: Path, groups, exclude_groups, *, detect_hel
         dropped += [p for p in parts if _matches(p.name, exclude_groups) and p not in dropped]
     kept = [p for p in parts if all(p is not d for d in dropped)]
     if not kept:
-        raise InputError(f"{path}: every group was left out ({', '.join(sorted(set(names))[:40])}); choose with --groups")
+        raise InputError(
+            f"{path}: every group was left out ({', '.join(sorted(set(names))[:40])}); choose with --groups"
+        )
     counts, corners = asset["polygon_counts"], asset["polygon_indices"]
     extract = np.ones(len(counts), bool)
     inside = _inside_groups(asset["vertices"], counts, corners, kept) if detect_helpers and not groups else []
@@ -567,13 +586,17 @@ def _choose_parts(asset: dict, path: Path, groups, exclude_groups, *, detect_hel
     if reported:  # parts outside an explicit --groups were asked for: no warning
         shown = sorted({p.name for p in reported})
         listed = ", ".join(_compress_names(shown))
-        warnings.warn(f"{path}: left out {len(shown)} helper/excluded groups: {listed} (choose with --groups)", stacklevel=3)
+        warnings.warn(
+            f"{path}: left out {len(shown)} helper/excluded groups: {listed} (choose with --groups)", stacklevel=3
+        )
     if inside:
         for part in inside:
             extract[part.polygons] = False
         warnings.warn(
             f"{path}: groups {', '.join(p.name for p in inside)} are apart from and inside the body: left out of the "
-            "skeleton extraction, written with the rest", stacklevel=3)
+            "skeleton extraction, written with the rest",
+            stacklevel=3,
+        )
     # Compact: keep the polygons of the kept parts, in part order, and the vertices they use.
     keep_polygons = np.concatenate([p.polygons for p in kept]).astype(np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
@@ -583,7 +606,7 @@ def _choose_parts(asset: dict, path: Path, groups, exclude_groups, *, detect_hel
     corner_ids = np.repeat(starts[keep_polygons], new_counts) + local
     old_corners = corners[corner_ids]
     used, new_corners = np.unique(old_corners, return_inverse=True)
-    renumber = np.full(len(keep_polygons) and int(keep_polygons.max()) + 1 or 1, -1, np.int64)
+    renumber = np.full((len(keep_polygons) and int(keep_polygons.max()) + 1) or 1, -1, np.int64)
     renumber[keep_polygons] = np.arange(len(keep_polygons))
     new_parts, at = [], 0
     for part in kept:
@@ -633,8 +656,12 @@ def _winding_numbers(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
         c = triangles[None, :, 2] - points[start : start + 64, None]
         la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
         det = np.einsum("...i,...i", a, np.cross(b, c))
-        div = la * lb * lc + np.einsum("...i,...i", a, b) * lc + np.einsum("...i,...i", b, c) * la \
+        div = (
+            la * lb * lc
+            + np.einsum("...i,...i", a, b) * lc
+            + np.einsum("...i,...i", b, c) * la
             + np.einsum("...i,...i", c, a) * lb
+        )
         out[start : start + 64] = np.arctan2(det, div).sum(axis=1) / (2 * np.pi)
     return out
 
@@ -651,8 +678,10 @@ def _inside_groups(vertices, counts, corners, parts: list[MeshPart]) -> list[Mes
 
     body = max(parts, key=lambda p: len(p.polygons))
     body_vertices = part_vertices(body)
-    triangles, _ = _fan(counts[body.polygons], np.concatenate(
-        [corners[starts[i] : starts[i] + counts[i]] for i in body.polygons.tolist()]))
+    triangles, _ = _fan(
+        counts[body.polygons],
+        np.concatenate([corners[starts[i] : starts[i] + counts[i]] for i in body.polygons.tolist()]),
+    )
     flat = np.concatenate([corners[starts[i] : starts[i] + counts[i]] for i in body.polygons.tolist()])
     body_triangles = vertices[flat[triangles]]
     if len(body_triangles) > 200_000:
@@ -677,8 +706,10 @@ def _inside_groups(vertices, counts, corners, parts: list[MeshPart]) -> list[Mes
 def _texture_or_warn(name: str, file: Path | None, data: bytes | None, mime: str, uv_set: str, source: Path):
     """A :class:`Texture`, or ``None`` with a warning naming the file where it is missing."""
     if data is None and (file is None or not file.is_file()):
-        warnings.warn(f"{source}: texture {file if file is not None else name} is missing; the material is written "
-                      "without it", stacklevel=2)
+        warnings.warn(
+            f"{source}: texture {file if file is not None else name} is missing; the material is written without it",
+            stacklevel=2,
+        )
         return None
     return Texture(name=name, path=file, data=data, mime_type=mime, uv_set=uv_set)
 
@@ -729,7 +760,7 @@ def _read_obj_asset(path: Path) -> dict:
             values = [float(x) for x in rest.split()]
             if not values:
                 raise _Unexpected
-            uvs.append((values + [0.0])[:2])
+            uvs.append([*values, 0.0][:2])
         elif head == b"vn":
             values = [float(x) for x in rest.split()]
             if len(values) < 3:
@@ -789,8 +820,11 @@ def _read_obj_asset(path: Path) -> dict:
     if has_n:
         normal_pv = face_varying(normals, corner_n, 3)
         lengths = np.linalg.norm(normal_pv.values, axis=1, keepdims=True)
-        normal_pv = Primvar(np.where(lengths > 1e-20, normal_pv.values / np.maximum(lengths, 1e-20), 0.0),
-                            "faceVarying", normal_pv.indices)
+        normal_pv = Primvar(
+            np.where(lengths > 1e-20, normal_pv.values / np.maximum(lengths, 1e-20), 0.0),
+            "faceVarying",
+            normal_pv.indices,
+        )
     color_sets = {}
     if colors and all(c is not None for c in colors):
         color_sets["displayColor"] = Primvar(np.asarray(colors, np.float64), "vertex")
@@ -848,16 +882,20 @@ def _read_mtl(path: Path, libraries: list[str], names: list[str]) -> tuple[Mater
         textures = {}
         for slot in ("base", "normal"):
             if slot in entry:
-                textures[slot] = _texture_or_warn(entry[slot].name, entry[slot], None, _mime(entry[slot].name), "st", path)
+                textures[slot] = _texture_or_warn(
+                    entry[slot].name, entry[slot], None, _mime(entry[slot].name), "st", path
+                )
         kd = entry.get("kd", [0.8, 0.8, 0.8])
-        materials.append(Material(
-            name=name,
-            base_color=(*[float(np.clip(v, 0, 1)) for v in kd], float(np.clip(entry.get("alpha", 1.0), 0, 1))),
-            metallic=float(np.clip(entry.get("metallic", 0.0), 0, 1)),
-            roughness=float(np.clip(entry.get("roughness", 0.5), 0, 1)),
-            base_color_texture=textures.get("base"),
-            normal_texture=textures.get("normal"),
-        ))
+        materials.append(
+            Material(
+                name=name,
+                base_color=(*[float(np.clip(v, 0, 1)) for v in kd], float(np.clip(entry.get("alpha", 1.0), 0, 1))),
+                metallic=float(np.clip(entry.get("metallic", 0.0), 0, 1)),
+                roughness=float(np.clip(entry.get("roughness", 0.5), 0, 1)),
+                base_color_texture=textures.get("base"),
+                normal_texture=textures.get("normal"),
+            )
+        )
     return tuple(materials)
 
 
@@ -944,8 +982,9 @@ def _gltf_accessor(gltf, buffers: list[bytes], index: int) -> np.ndarray:
         stride = view.byteStride or dtype.itemsize * width
         if accessor.count and start + stride * (accessor.count - 1) + dtype.itemsize * width > len(data):
             raise _Unexpected
-        values = np.ndarray((accessor.count, width), dtype, buffer=data, offset=start,
-                            strides=(stride, dtype.itemsize)).copy()
+        values = np.ndarray(
+            (accessor.count, width), dtype, buffer=data, offset=start, strides=(stride, dtype.itemsize)
+        ).copy()
     if accessor.sparse is not None:
         raise _Unexpected  # morph-target style sparse base data: the plain path reads the geometry
     out = values.astype(np.float64)
@@ -1034,8 +1073,9 @@ def _read_gltf_asset(path: Path) -> dict:
                     colors["displayColor" if n == 0 else f"color{n}"] = values
             if np.linalg.det(world[:3, :3]) < 0:
                 indices = indices.reshape(-1, 3)[:, ::-1].reshape(-1)  # a mirroring node flips the winding
-            pieces.append((positions, normals, uvs, colors, indices.reshape(-1, 3), primitive.material,
-                           len(part_list) - 1))
+            pieces.append(
+                (positions, normals, uvs, colors, indices.reshape(-1, 3), primitive.material, len(part_list) - 1)
+            )
     if not pieces:
         raise _Unexpected
     offsets = np.cumsum([0] + [len(p[0]) for p in pieces])
@@ -1057,8 +1097,11 @@ def _read_gltf_asset(path: Path) -> dict:
     if any(p[1] is not None for p in pieces):
         # Pieces without normals get smooth ones of their own triangles, so the normals cover every vertex.
         normals = np.concatenate([p[1] if p[1] is not None else _smooth_normals(p[0], p[4]) for p in pieces])
-    parts = tuple(MeshPart(name, np.flatnonzero(polygon_part == k), skinned)
-                  for k, (name, skinned) in enumerate(part_list) if (polygon_part == k).any())
+    parts = tuple(
+        MeshPart(name, np.flatnonzero(polygon_part == k), skinned)
+        for k, (name, skinned) in enumerate(part_list)
+        if (polygon_part == k).any()
+    )
     return dict(
         vertices=vertices,
         polygon_counts=np.full(len(triangles), 3, np.int64),
@@ -1100,16 +1143,20 @@ def _gltf_materials(gltf, path: Path, buffers: list[bytes]) -> tuple[Material, .
     for index, material in enumerate(gltf.materials or []):
         pbr = material.pbrMetallicRoughness
         name = material.name or f"material{index}"
-        materials.append(Material(
-            name=name,
-            base_color=tuple(float(v) for v in (pbr.baseColorFactor if pbr and pbr.baseColorFactor else (1, 1, 1, 1))),
-            metallic=float(pbr.metallicFactor if pbr and pbr.metallicFactor is not None else 1.0),
-            roughness=float(pbr.roughnessFactor if pbr and pbr.roughnessFactor is not None else 1.0),
-            double_sided=bool(material.doubleSided),  # JSON null/absent: single-sided
-            base_color_texture=texture(pbr.baseColorTexture if pbr else None, name),
-            normal_texture=texture(material.normalTexture, name),
-            metallic_roughness_texture=texture(pbr.metallicRoughnessTexture if pbr else None, name),
-        ))
+        materials.append(
+            Material(
+                name=name,
+                base_color=tuple(
+                    float(v) for v in (pbr.baseColorFactor if pbr and pbr.baseColorFactor else (1, 1, 1, 1))
+                ),
+                metallic=float(pbr.metallicFactor if pbr and pbr.metallicFactor is not None else 1.0),
+                roughness=float(pbr.roughnessFactor if pbr and pbr.roughnessFactor is not None else 1.0),
+                double_sided=bool(material.doubleSided),  # JSON null/absent: single-sided
+                base_color_texture=texture(pbr.baseColorTexture if pbr else None, name),
+                normal_texture=texture(material.normalTexture, name),
+                metallic_roughness_texture=texture(pbr.metallicRoughnessTexture if pbr else None, name),
+            )
+        )
     return tuple(materials)
 
 

@@ -35,8 +35,7 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 
 from .errors import InputError
 from .skin import nearest_bone_weights
-from .types import GeometricSkeleton, JointAnimation, Mesh, NodeKind, Rig
-from .types import Material, Primvar
+from .types import GeometricSkeleton, JointAnimation, Material, Mesh, NodeKind, Primvar, Rig
 from .writing import (
     PartGeometry,
     check_asset,
@@ -425,7 +424,7 @@ def write_usd(
         InputError: If the suffix is not a USD one, the folder is missing, or the rig, mesh, weights
             or animation are malformed or do not match each other.
     """
-    target, vertices, faces, checked = check_asset(path, USD_SUFFIXES, "USD", mesh, rig, weights, animation)
+    target, vertices, _faces, checked = check_asset(path, USD_SUFFIXES, "USD", mesh, rig, weights, animation)
     tokens = joint_paths(rig.joint_names, np.asarray(rig.parents))
     # Without weights, a rigid placeholder binding, so a rig written without them still deforms.
     joint_indices, joint_weights = nearest_bone_weights(rig, mesh, influences=1) if checked is None else checked
@@ -443,8 +442,9 @@ def write_usd(
     normals = vertex_normals(mesh)
     materials = []
     if mesh.materials:
-        materials = _define_materials(stage, root_path.AppendChild("Materials"), mesh.materials,
-                                      texture_files(mesh, target))
+        materials = _define_materials(
+            stage, root_path.AppendChild("Materials"), mesh.materials, texture_files(mesh, target)
+        )
     taken = {"Skeleton", "Materials", "Debug"}
     for part in parts:
         name = "Mesh" if len(parts) == 1 else _unique_name(_prim_name(part.name), taken)

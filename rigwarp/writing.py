@@ -229,8 +229,18 @@ def split_parts(mesh: Mesh) -> list[PartGeometry]:
         np.full(len(counts), -1, np.int64) if mesh.polygon_materials is None else np.asarray(mesh.polygon_materials)
     )
     if not mesh.parts:  # one part of every vertex, so unused ones keep their rows (as before parts)
-        return [PartGeometry(mesh.name, True, np.arange(len(mesh.vertices)), counts, corners,
-                             np.arange(len(corners)), np.arange(len(counts)), materials)]
+        return [
+            PartGeometry(
+                mesh.name,
+                True,
+                np.arange(len(mesh.vertices)),
+                counts,
+                corners,
+                np.arange(len(corners)),
+                np.arange(len(counts)),
+                materials,
+            )
+        ]
     out = []
     for part in mesh.part_list():
         polygons = np.asarray(part.polygons, np.int64)
@@ -239,8 +249,16 @@ def split_parts(mesh: Mesh) -> list[PartGeometry]:
         corner_ids = np.repeat(starts[polygons], part_counts) + local
         vertex_ids, part_corners = np.unique(corners[corner_ids], return_inverse=True)
         out.append(
-            PartGeometry(part.name, bool(part.skinned), vertex_ids, part_counts, part_corners.astype(np.int64),
-                         corner_ids, polygons, materials[polygons])
+            PartGeometry(
+                part.name,
+                bool(part.skinned),
+                vertex_ids,
+                part_counts,
+                part_corners.astype(np.int64),
+                corner_ids,
+                polygons,
+                materials[polygons],
+            )
         )
     return [p for p in out if len(p.counts)]
 
@@ -292,9 +310,14 @@ def texture_files(mesh: Mesh, target: Path) -> dict[int, str]:
             if id(texture) in out:
                 continue
             data = texture.read_bytes() if texture.path is None else None
-            if texture.path is None and data is None or texture.path is not None and not Path(texture.path).is_file():
-                warnings.warn(f"texture {texture.path or texture.name} of material {material.name!r} is missing; "
-                              "written without it", stacklevel=3)
+            if (texture.path is None and data is None) or (
+                texture.path is not None and not Path(texture.path).is_file()
+            ):
+                warnings.warn(
+                    f"texture {texture.path or texture.name} of material {material.name!r} is missing; "
+                    "written without it",
+                    stacklevel=3,
+                )
                 continue
             name = _texture_file_name(texture, taken)
             folder.mkdir(exist_ok=True)
@@ -304,8 +327,10 @@ def texture_files(mesh: Mesh, target: Path) -> dict[int, str]:
                 else:
                     (folder / name).write_bytes(data)
             except OSError as exc:
-                warnings.warn(f"texture {texture.path or texture.name} could not be copied ({exc}); written without it",
-                              stacklevel=3)
+                warnings.warn(
+                    f"texture {texture.path or texture.name} could not be copied ({exc}); written without it",
+                    stacklevel=3,
+                )
                 continue
             out[id(texture)] = f"./{folder.name}/{name}"
     return out

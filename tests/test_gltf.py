@@ -313,14 +313,17 @@ def test_write_gltf_keeps_parts_uvs_normals_and_embedded_texture(tmp_path):
         expected = corner_uv[np.concatenate([np.arange(s, s + 4) for s in starts[6 * k : 6 * k + 6]])]
         got = uv[quads.reshape(-1)]
         np.testing.assert_allclose(np.stack([got[:, 0], 1 - got[:, 1]], 1), expected, atol=1e-6)
-        source_points = mesh.vertices[mesh.polygon_indices[np.concatenate(
-            [np.arange(s, s + 4) for s in starts[6 * k : 6 * k + 6]])]]
+        source_points = mesh.vertices[
+            mesh.polygon_indices[np.concatenate([np.arange(s, s + 4) for s in starts[6 * k : 6 * k + 6]])]
+        ]
         np.testing.assert_allclose(positions[quads.reshape(-1)], source_points, atol=1e-6)
     (material,) = gltf.materials
     assert material.pbrMetallicRoughness.baseColorFactor == pytest.approx([0.5, 0.25, 0.125, 1.0])
     image = gltf.images[gltf.textures[material.pbrMetallicRoughness.baseColorTexture.index].source]
     view = gltf.bufferViews[image.bufferView]
-    assert gltf.binary_blob()[view.byteOffset : view.byteOffset + view.byteLength] == (tmp_path / "skin.png").read_bytes()
+    assert (
+        gltf.binary_blob()[view.byteOffset : view.byteOffset + view.byteLength] == (tmp_path / "skin.png").read_bytes()
+    )
 
 
 def test_write_gltf_asset_passes_the_validator(validator, tmp_path):
@@ -330,9 +333,7 @@ def test_write_gltf_asset_passes_the_validator(validator, tmp_path):
     assert report.returncode == 0 and ": 0 errors, 0 warnings" in report.stdout, report.stdout + report.stderr
 
 
-@pytest.mark.parametrize(
-    "relative", ["khronos/CesiumMan.glb", "quaternius/more/quaternius_UMM_Spacesuit.gltf"]
-)
+@pytest.mark.parametrize("relative", ["khronos/CesiumMan.glb", "quaternius/more/quaternius_UMM_Spacesuit.gltf"])
 def test_shared_gltf_round_trips_uvs_materials_and_parts(shared_data, tmp_path, relative):
     """Read a shared glTF, write it rigged: the same meshes, UVs, normals and materials (values compared)."""
     from rigwarp.mesh_io import load_mesh

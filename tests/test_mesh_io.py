@@ -311,9 +311,7 @@ def test_makehuman_base_obj_leaves_helpers_out(shared_data):
     assert mesh.uv_sets["st"].interpolation == "faceVarying"
 
 
-@pytest.mark.parametrize(
-    "relative", ["khronos/CesiumMan.glb", "quaternius/more/quaternius_UMM_Spacesuit.gltf"]
-)
+@pytest.mark.parametrize("relative", ["khronos/CesiumMan.glb", "quaternius/more/quaternius_UMM_Spacesuit.gltf"])
 def test_gltf_asset_keeps_parts_uvs_normals_materials(shared_data, relative):
     """Geometry equal to trimesh's merge; per part, UVs and normals equal to the source accessors."""
     import pygltflib
@@ -332,8 +330,13 @@ def test_gltf_asset_keeps_parts_uvs_normals_materials(shared_data, relative):
     if gltf is not None:
         from rigwarp.gltf import accessor_array
 
-        uv = np.concatenate([accessor_array(gltf, p.attributes.TEXCOORD_0)
-                             for n in source_nodes for p in gltf.meshes[n.mesh].primitives])
+        uv = np.concatenate(
+            [
+                accessor_array(gltf, p.attributes.TEXCOORD_0)
+                for n in source_nodes
+                for p in gltf.meshes[n.mesh].primitives
+            ]
+        )
         np.testing.assert_allclose(mesh.uv_sets["st"].values[:, 0], uv[:, 0], atol=1e-7)
         np.testing.assert_allclose(mesh.uv_sets["st"].values[:, 1], 1.0 - uv[:, 1], atol=1e-7)
         texture = mesh.materials[0].base_color_texture

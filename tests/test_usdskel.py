@@ -519,8 +519,7 @@ def test_write_usd_keeps_parts_quads_uvs_normals_and_textured_material(tmp_path)
         binding = UsdSkel.BindingAPI(usd_mesh)
         assert binding.GetSkeletonRel().GetTargets() == [root.GetChild("Skeleton").GetPath()]
         indices = np.asarray(binding.GetJointIndicesPrimvar().Get()).reshape(-1, INFLUENCE_COUNT)
-        rows = np.unique(mesh.polygon_indices[np.concatenate(
-            [np.arange(4 * p, 4 * p + 4) for p in part.polygons])])
+        rows = np.unique(mesh.polygon_indices[np.concatenate([np.arange(4 * p, 4 * p + 4) for p in part.polygons])])
         np.testing.assert_array_equal(np.sort(indices, axis=1), np.sort(weights[0][rows], axis=1))
         material, _ = UsdShade.MaterialBindingAPI(usd_mesh.GetPrim()).ComputeBoundMaterial()
         assert material.GetPrim().GetName() == "skin"
