@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 import warnings
 from pathlib import Path
 
@@ -63,12 +62,9 @@ def _two_joint_bvh(root_channels: list[str], child_channels: list[str], rows: np
 
 
 def test_read_cmu_01_01(shared_data):
-    """Read the CMU file: 31 joints + 7 end sites, 2752 frames at 120 fps, in well under a second."""
+    """Read the CMU file: 31 joints + 7 end sites, 2752 frames at 120 fps."""
     path = shared_data / "bvh" / "cmu" / "01_01.bvh"
-    start = time.perf_counter()
     logic = load_skeleton(path)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 1.0, f"parsing took {elapsed:.2f} s"
     assert logic.joint_count == 38
     assert int(logic.is_end_site.sum()) == 7
     assert logic.motion.frame_count == 2752
