@@ -184,3 +184,22 @@ def test_max_voxels_reaches_the_grid_check_from_the_cli_and_rig_to_usd(tmp_path,
     assert status == 2 and "max_voxels=50,000" in err and not out.exists()
     # The demo's grid at 0.65 % is about 1.5M voxels: a limit just above it rigs.
     assert main(["-q", "demo", "-o", str(out), "--no-motion", "--max-voxels", "3000000"]) == 0 and out.is_file()
+
+
+def test_cli_inspect_and_rig_propose_the_same_limbs(tmp_path, capsys):
+    """Print in `inspect --skeleton` the limbs `rig` labels, where only a finer grid makes them sure."""
+    from groundtruth.characters import default_data_dir
+
+    data = default_data_dir()
+    mesh = data / "characters" / "mesh2motion" / "m2m_quaternius_mannequin_male.glb"
+    skeleton = data / "bvh" / "cmu2" / "cmu_131_01_scaled.bvh"
+    if not mesh.is_file() or not skeleton.is_file():
+        pytest.skip("../shared/data is absent")
+    assert main(["inspect", str(mesh), "--skeleton", str(skeleton)]) == 0
+    printed = capsys.readouterr().out
+    line = next(row for row in printed.splitlines() if row.startswith("to rig with these"))
+    proposed = {k: int(v) for k, v in (item.split("=") for item in line.split("--limbs ")[1].split())}
+    out = tmp_path / "o.usda"
+    assert main(["-q", "rig", str(mesh), "--skeleton", str(skeleton), "-o", str(out), "--json", "--no-motion"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["limbs"] == proposed
