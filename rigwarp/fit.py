@@ -350,7 +350,8 @@ def _move_carried_joints_inside(
 
     Parents first, each carried joint first follows any move of its parent (or of the hips, for a
     second root); then, if it lies farther than :data:`rigwarp.placement.INSIDE_TOLERANCE` voxels
-    from the solid, it moves back along the line toward its parent to the first point inside. Both
+    from the solid, it moves back along the line toward its parent to the first point within that
+    tolerance (so a bone whose parent sits at the surface keeps about a voxel of length). Both
     keep the direction from the parent, so the carried rotations stay those of the bones. Joints
     above the hips (a reference root at the floor) carry no body part and keep their place.
 
@@ -368,7 +369,7 @@ def _move_carried_joints_inside(
         start = positions[joint].copy()
         positions[joint] += shift[anchor]
         if solid.distance(positions[joint])[0] > INSIDE_TOLERANCE:
-            positions[joint] = pull_inside(positions[joint], positions[anchor], solid)
+            positions[joint] = pull_inside(positions[joint], positions[anchor], solid, within=INSIDE_TOLERANCE)
             moved += 1
         shift[joint] = positions[joint] - start
     return moved

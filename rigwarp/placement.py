@@ -415,20 +415,22 @@ class SolidDistance:
         return out
 
 
-def pull_inside(point: np.ndarray, toward: np.ndarray, solid: SolidDistance) -> np.ndarray:
+def pull_inside(point: np.ndarray, toward: np.ndarray, solid: SolidDistance, *, within: float = 0.0) -> np.ndarray:
     """First point [mesh units] (3,) inside the solid on the segment from ``point`` to ``toward`` (3,).
 
-    The segment is sampled every half voxel from ``point``; the first sample in an object voxel is
-    returned. Where none is (``toward`` itself lies outside), the centre of the object voxel nearest
-    ``point`` is. The joint so moves as little as the line allows, and keeps its direction from
-    ``toward`` (its parent, or the nearest point of its curve).
+    The segment is sampled every half voxel from ``point``; the first sample in an object voxel (or,
+    with ``within`` > 0, within that many voxels of one) is returned. Where none is (``toward``
+    itself lies outside), the centre of the object voxel nearest ``point`` is. The joint so moves as
+    little as the line allows, and keeps its direction from ``toward`` (its parent, or the nearest
+    point of its curve). A carried bone pulled back with ``within`` = one voxel keeps about a voxel
+    of length where its parent sits at the surface (an eye's end bone keeps pointing forward).
     """
     point = np.asarray(point, dtype=np.float64)
     toward = np.asarray(toward, dtype=np.float64)
     length = float(np.linalg.norm(toward - point))
     count = max(2, int(np.ceil(2.0 * length / solid.solid.voxel_length)) + 1)
     samples = point + np.linspace(0.0, 1.0, count)[:, None] * (toward - point)
-    inside = solid.inside(samples)
+    inside = solid.inside(samples) if within <= 0 else solid.distance(samples) <= within
     if inside.any():
         return samples[int(np.argmax(inside))]
     return solid.nearest_object_voxel(point[None])[0]

@@ -135,15 +135,11 @@ def _forward(rig) -> np.ndarray:
     return direction / np.linalg.norm(direction)
 
 
-# tpose on Quaternius: posed height 0.899 of the bind pose's, whose fitted chest and hips turn by
-# 1.6-2.9 rad about the vertical (fit.py's least-squares orientation where the chest's and hips' fitted
-# children are nearly collinear, MHX's __Clavicle helpers) and whose toes reach below the ground.
-_FIT_STRETCHED = pytest.mark.xfail(strict=True, reason="bind pose stretched by the fit (fit.py), 0.899 of rest")
 
 
 @pytest.mark.parametrize("character", ["quaternius", "cesiumman", "makehuman"])
 @pytest.mark.parametrize("motion", ["walk1", "tpose"])
-def test_z_up_bvh_animates_standing(shared_data, character, motion, request):
+def test_z_up_bvh_animates_standing(shared_data, character, motion):
     """MakeHuman's Z-up walk1/tpose play upright on Y-up characters: at every frame the posed joints'
     height is within 10% of the bind pose's, the feet stay below the hips, and the face and chest's end
     bones (eyes, breasts) point to the character's front, not behind its back."""
@@ -154,8 +150,6 @@ def test_z_up_bvh_animates_standing(shared_data, character, motion, request):
     bvh = shared_data / "bvh" / "makehuman" / f"{motion}.bvh"
     if not bvh.is_file():
         pytest.skip(f"{bvh} not found")
-    if (character, motion) == ("quaternius", "tpose"):
-        request.applymarker(_FIT_STRETCHED)
     mesh = _character_mesh(shared_data, character)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
