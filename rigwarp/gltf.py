@@ -182,21 +182,6 @@ class _BufferBuilder:
 # ---------------------------------------------------------------------------------------------- vertex data
 
 
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (V, 3); vertices without a usable face get +Y."""
-    normals = np.zeros_like(vertices)
-    if len(faces):
-        tri = vertices[faces]
-        face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        for corner in range(3):
-            np.add.at(normals, faces[:, corner], face_normals)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    good = length[:, 0] > 1e-20
-    normals[good] /= length[good]
-    normals[~good] = (0.0, 1.0, 0.0)
-    return normals
-
-
 def _influence_sets(indices: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Influences as glTF wants them: merged, sorted by weight, normalised, padded to sets of four.
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from .errors import InputError
 from .types import Material, Mesh, MeshPart, Primvar, Texture
+from .writing import smooth_normals
 
 __all__ = [
     "HELPER_GROUP_PATTERNS",
@@ -1096,7 +1097,7 @@ def _read_gltf_asset(path: Path) -> dict:
     normals = None
     if any(p[1] is not None for p in pieces):
         # Pieces without normals get smooth ones of their own triangles, so the normals cover every vertex.
-        normals = np.concatenate([p[1] if p[1] is not None else _smooth_normals(p[0], p[4]) for p in pieces])
+        normals = np.concatenate([p[1] if p[1] is not None else smooth_normals(p[0], p[4]) for p in pieces])
     parts = tuple(
         MeshPart(name, np.flatnonzero(polygon_part == k), skinned)
         for k, (name, skinned) in enumerate(part_list)
@@ -1158,18 +1159,3 @@ def _gltf_materials(gltf, path: Path, buffers: list[bytes]) -> tuple[Material, .
             )
         )
     return tuple(materials)
-
-
-def _smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (V, 3); vertices of no usable face get +Y."""
-    normals = np.zeros_like(vertices, dtype=np.float64)
-    if len(faces):
-        tri = vertices[faces]
-        face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        for corner in range(3):
-            np.add.at(normals, faces[:, corner], face_normals)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    good = length[:, 0] > 1e-20
-    normals[good] /= length[good]
-    normals[~good] = (0.0, 1.0, 0.0)
-    return normals

@@ -33,6 +33,7 @@ __all__ = [
     "fan_triangles",
     "plain_metadata",
     "replace_atomically",
+    "smooth_normals",
     "split_parts",
     "texture_files",
     "vertex_normals",
@@ -282,8 +283,17 @@ def vertex_normals(mesh: Mesh) -> Primvar:
     if mesh.normals is not None:
         return mesh.normals
     counts, corners = mesh.polygons()
-    vertices = np.asarray(mesh.vertices, np.float64)
-    faces = corners[fan_triangles(counts)]
+    return Primvar(smooth_normals(mesh.vertices, corners[fan_triangles(counts)]), "vertex")
+
+
+def smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (V, 3), float64, of ``vertices`` (V, 3) and triangles
+    ``faces`` (F, 3); a vertex of no usable face (none, or only degenerate ones) gets +Y.
+
+    The one place for smooth normals: the glTF reader fills primitives without normals with these and
+    the writers author them where the file had none, so both give the same normals."""
+    vertices = np.asarray(vertices, np.float64)
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
     normals = np.zeros_like(vertices)
     if len(faces):
         tri = vertices[faces]
@@ -294,7 +304,7 @@ def vertex_normals(mesh: Mesh) -> Primvar:
     good = length[:, 0] > 1e-20
     normals[good] /= length[good]
     normals[~good] = (0.0, 1.0, 0.0)
-    return Primvar(normals, "vertex")
+    return normals
 
 
 def texture_files(mesh: Mesh, target: Path) -> dict[int, str]:
