@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import InputError
 from .types import Material, Mesh, MeshPart, Primvar, Texture
-from .writing import smooth_normals
+from .writing import fan_triangles, smooth_normals
 
 __all__ = [
     "HELPER_GROUP_PATTERNS",
@@ -543,17 +543,6 @@ def _read_asset(path: Path) -> dict | None:
     return asset
 
 
-def _fan(counts: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Fan triangles of polygons: ``(triangles (F, 3) corner ids into corners, polygon of each (F,))``."""
-    counts = np.asarray(counts, np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    tri_counts = np.maximum(counts - 2, 0)
-    polygon = np.repeat(np.arange(len(counts)), tri_counts)
-    k = np.arange(int(tri_counts.sum())) - np.repeat(np.cumsum(tri_counts) - tri_counts, tri_counts)
-    first = starts[polygon]
-    return np.stack([first, first + k + 1, first + k + 2], axis=1), polygon
-
-
 def _matches(name: str, patterns) -> bool:
     return any(fnmatch.fnmatchcase(name, p) or name == p for p in patterns)
 
@@ -619,7 +608,8 @@ def _choose_parts(asset: dict, path: Path, groups, exclude_groups, *, detect_hel
             return Primvar(pv.values[used], "vertex")
         return Primvar(pv.values, "faceVarying", np.asarray(pv.indices, np.int64)[corner_ids])
 
-    triangles, tri_polygon = _fan(new_counts, new_corners)
+    triangles = fan_triangles(new_counts)
+    tri_polygon = np.repeat(np.arange(len(new_counts)), np.maximum(np.asarray(new_counts, np.int64) - 2, 0))
     faces = new_corners[triangles].reshape(-1, 3)
     faces = faces[extract[keep_polygons][tri_polygon]] if not extract.all() else faces
     materials = asset.get("polygon_materials")
@@ -679,10 +669,7 @@ def _inside_groups(vertices, counts, corners, parts: list[MeshPart]) -> list[Mes
 
     body = max(parts, key=lambda p: len(p.polygons))
     body_vertices = part_vertices(body)
-    triangles, _ = _fan(
-        counts[body.polygons],
-        np.concatenate([corners[starts[i] : starts[i] + counts[i]] for i in body.polygons.tolist()]),
-    )
+    triangles = fan_triangles(counts[body.polygons])
     flat = np.concatenate([corners[starts[i] : starts[i] + counts[i]] for i in body.polygons.tolist()])
     body_triangles = vertices[flat[triangles]]
     if len(body_triangles) > 200_000:
