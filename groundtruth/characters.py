@@ -47,6 +47,7 @@ __all__ = [
     "load_mesh2motion",
     "load_quaternius",
     "load_quaternius_more",
+    "major_joint_table",
     "major_joints",
     "subtree",
 ]
@@ -77,6 +78,22 @@ MAJOR_JOINT_TAGS = (
 
 LIMB_TAGS = ("head", "left_hand", "right_hand", "left_foot", "right_foot")
 """Tags of the five extremities, as the limb picks use them."""
+
+
+def major_joint_table(torso: Sequence[str], limbs: Sequence[str], pattern: str, sides: Sequence[str]) -> dict[str, str]:
+    """Tag of :data:`MAJOR_JOINT_TAGS` -> joint name, for a naming that spells both sides' limb joints alike.
+
+    Args:
+        torso: The names of the hips, spine, chest, neck and head joints.
+        limbs: The names, without their side, of the shoulder, elbow, wrist, upper leg, knee and ankle.
+        pattern: A limb joint's name from ``{side}`` and ``{name}``, e.g. ``"{side}{name}"`` or ``"{name}.{side}"``.
+        sides: How the naming spells left and right, e.g. ``("Left", "Right")`` or ``("L", "R")``.
+    """
+    table = dict(zip(("hips", "spine", "chest", "neck", "head"), torso, strict=True))
+    for tag_side, side in zip(("left", "right"), sides, strict=True):
+        for part, name in zip(("shoulder", "elbow", "wrist", "upper_leg", "knee", "ankle"), limbs, strict=True):
+            table[f"{tag_side}_{part}"] = pattern.format(side=side, name=name)
+    return table
 
 
 @dataclass
@@ -343,9 +360,7 @@ def load_quaternius_more(label: str, data_dir: str | os.PathLike | None = None) 
         FileNotFoundError: If the file is absent.
         ValueError: If ``label`` is unknown.
     """
-    if label not in QUATERNIUS_MORE:
-        raise ValueError(f"unknown character {label!r}; use one of {', '.join(QUATERNIUS_MORE)}")
-    path = _require(_character_dir(data_dir) / "quaternius" / "more" / QUATERNIUS_MORE[label])
+    path = _labelled_file(QUATERNIUS_MORE, label, data_dir, "quaternius", "more")
     character = _load_gltf_character(path, name=label, body_mesh=None, skinned_parts=True)
     if label == "ual2-mannequin-f":
         return character
@@ -373,9 +388,7 @@ def load_mesh2motion(label: str, data_dir: str | os.PathLike | None = None) -> C
         FileNotFoundError: If the file is absent.
         ValueError: If ``label`` is unknown.
     """
-    if label not in MESH2MOTION:
-        raise ValueError(f"unknown character {label!r}; use one of {', '.join(MESH2MOTION)}")
-    path = _require(_character_dir(data_dir) / "mesh2motion" / MESH2MOTION[label])
+    path = _labelled_file(MESH2MOTION, label, data_dir, "mesh2motion")
     return _load_gltf_character(path, name=label, body_mesh=None, skinned_parts=True)
 
 
@@ -687,6 +700,7 @@ def _weld(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
 # Every rigged human of the shared data
 # --------------------------------------------------------------------------------------------------
 
+
 def _load_makehuman_as(data_dir: str | os.PathLike | None, *, target: str, name: str) -> Character:
     return load_makehuman(data_dir, target=target, name=name)
 
@@ -800,25 +814,12 @@ MAJOR_JOINT_NAMES = {
 # mesh2motion's UE-style skeleton spells the head joint in lower case.
 MAJOR_JOINT_NAMES["ue-m2m"] = {**MAJOR_JOINT_NAMES["ue"], "head": "head"}
 # Quaternius' modular packs (Ultimate Modular Men/Women, Zombie Apocalypse Kit): Blender-style ``.L``/``.R``.
-MAJOR_JOINT_NAMES["umm"] = {
-    "hips": "Hips",
-    "spine": "Abdomen",
-    "chest": "Chest",
-    "neck": "Neck",
-    "head": "Head",
-    **{
-        f"{side}_{part}": f"{name}.{s}"
-        for side, s in (("left", "L"), ("right", "R"))
-        for part, name in (
-            ("shoulder", "UpperArm"),
-            ("elbow", "LowerArm"),
-            ("wrist", "Wrist"),
-            ("upper_leg", "UpperLeg"),
-            ("knee", "LowerLeg"),
-            ("ankle", "Foot"),
-        )
-    },
-}
+MAJOR_JOINT_NAMES["umm"] = major_joint_table(
+    ("Hips", "Abdomen", "Chest", "Neck", "Head"),
+    ("UpperArm", "LowerArm", "Wrist", "UpperLeg", "LowerLeg", "Foot"),
+    "{name}.{side}",
+    ("L", "R"),
+)
 # The zombie has no Chest (Torso is its top spine joint) and no wrist (see load_quaternius_more).
 MAJOR_JOINT_NAMES["umm-zombie"] = {**MAJOR_JOINT_NAMES["umm"], "chest": "Torso"}
 
@@ -978,6 +979,18 @@ def _character_dir(data_dir: str | os.PathLike | None) -> Path:
             "or set RIGWARP_DATA"
         )
     return folder
+
+
+def _labelled_file(files: dict[str, str], label: str, data_dir: str | os.PathLike | None, *folder: str) -> Path:
+    """The file of ``label`` in ``files`` (label -> file name) under ``characters/<folder>``.
+
+    Raises:
+        ValueError: If ``label`` is not a key of ``files``.
+        FileNotFoundError: If the file is absent.
+    """
+    if label not in files:
+        raise ValueError(f"unknown character {label!r}; use one of {', '.join(files)}")
+    return _require(_character_dir(data_dir).joinpath(*folder, files[label]))
 
 
 def _require(path: Path) -> Path:

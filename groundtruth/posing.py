@@ -56,6 +56,7 @@ from groundtruth.characters import (
     load_cesiumman,
     load_makehuman,
     load_quaternius,
+    major_joint_table,
     major_joints,
     subtree,
 )
@@ -117,82 +118,30 @@ POSE_CLASSES = ("rest", "hard", "mocap", "self-contact")
 
 BVH_TAG_NAMES = {
     "cmu": MAJOR_JOINT_NAMES["cmu"],  # the CMU names, as MakeHuman's CMU rig uses them
-    "mocapbank": {
-        "hips": "Hips",
-        "spine": "Chest",
-        "chest": "Chest2",
-        "neck": "Neck",
-        "head": "Head",
-        **{
-            f"{s}_{p}": f"{S}{n}"
-            for s, S in (("left", "Left"), ("right", "Right"))
-            for p, n in (
-                ("shoulder", "Shoulder"),
-                ("elbow", "Elbow"),
-                ("wrist", "Wrist"),
-                ("upper_leg", "Hip"),
-                ("knee", "Knee"),
-                ("ankle", "Ankle"),
-            )
-        },
-    },
-    "mhx": {
-        "hips": "Root",
-        "spine": "Spine1",
-        "chest": "Spine3",
-        "neck": "Neck",
-        "head": "Head",
-        **{
-            f"{s}_{p}": f"{n}_{S}"
-            for s, S in (("left", "L"), ("right", "R"))
-            for p, n in (
-                ("shoulder", "UpArm"),
-                ("elbow", "LoArm"),
-                ("wrist", "Hand"),
-                ("upper_leg", "UpLeg"),
-                ("knee", "LoLeg"),
-                ("ankle", "Foot"),
-            )
-        },
-    },
-    "daz": {
-        "hips": "hip",
-        "spine": "abdomen",
-        "chest": "chest",
-        "neck": "neck",
-        "head": "head",
-        **{
-            f"{s}_{p}": f"{S}{n}"
-            for s, S in (("left", "l"), ("right", "r"))
-            for p, n in (
-                ("shoulder", "Shldr"),
-                ("elbow", "ForeArm"),
-                ("wrist", "Hand"),
-                ("upper_leg", "Thigh"),
-                ("knee", "Shin"),
-                ("ankle", "Foot"),
-            )
-        },
-    },
-    "mhdefault": {
-        "hips": "root",
-        "spine": "spine04",
-        "chest": "spine02",
-        "neck": "neck01",
-        "head": "head",
-        **{
-            f"{s}_{p}": f"{n}.{S}"
-            for s, S in (("left", "L"), ("right", "R"))
-            for p, n in (
-                ("shoulder", "upperarm01"),
-                ("elbow", "lowerarm01"),
-                ("wrist", "wrist"),
-                ("upper_leg", "upperleg01"),
-                ("knee", "lowerleg01"),
-                ("ankle", "foot"),
-            )
-        },
-    },
+    "mocapbank": major_joint_table(
+        ("Hips", "Chest", "Chest2", "Neck", "Head"),
+        ("Shoulder", "Elbow", "Wrist", "Hip", "Knee", "Ankle"),
+        "{side}{name}",
+        ("Left", "Right"),
+    ),
+    "mhx": major_joint_table(
+        ("Root", "Spine1", "Spine3", "Neck", "Head"),
+        ("UpArm", "LoArm", "Hand", "UpLeg", "LoLeg", "Foot"),
+        "{name}_{side}",
+        ("L", "R"),
+    ),
+    "daz": major_joint_table(
+        ("hip", "abdomen", "chest", "neck", "head"),
+        ("Shldr", "ForeArm", "Hand", "Thigh", "Shin", "Foot"),
+        "{side}{name}",
+        ("l", "r"),
+    ),
+    "mhdefault": major_joint_table(
+        ("root", "spine04", "spine02", "neck01", "head"),
+        ("upperarm01", "lowerarm01", "wrist", "upperleg01", "lowerleg01", "foot"),
+        "{name}.{side}",
+        ("L", "R"),
+    ),
 }
 """Major-joint tag -> joint name in each motion file's naming (CMU, the mocapbank file and CMU 131_01,
 MakeHuman MHX, the DAZ-style CMU 60_10 salsa, the MakeHuman default skeleton of ``tpose.bvh``)."""
