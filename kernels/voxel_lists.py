@@ -63,6 +63,7 @@ def count_surface_kernel(
     inside_counts[column] = inside
 
 
+# Typed Warp arrays, one per buffer: the same signature shape as other kernels, not repeated logic.
 @wp.kernel
 def write_surface_kernel(
     occupancy: wp.array3d[wp.uint8],

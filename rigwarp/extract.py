@@ -48,6 +48,7 @@ class StageTimer:
         return result
 
 
+# rigwarp.pipeline.extract_labelled mirrors these keywords and passes them on (a parameter list, not logic).
 def extract_skeleton(
     mesh: Mesh | str | os.PathLike,
     *,
