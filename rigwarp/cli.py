@@ -165,6 +165,10 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
     rig = result.rig
     say(f"  {'total':<14} {sum(result.timings.values()) * 1000:9.1f} ms")
     say("limbs: " + ", ".join(f"{tag}=end {node}" for tag, node in rig.limb_nodes.items()))
+    if result.proposal is not None:
+        lowest = min(result.proposal.confidence.values())
+        edge = rig.geometric.voxel_length
+        say(f"labelled automatically at a voxel edge of {edge:.4g} (lowest confidence {lowest:.2f})")
     say(f"root: hip node {rig.hip_node}, chest node {rig.chest_node}; {rig.joint_count} joints")
     if result.animation is not None:
         say(f"motion: {result.animation.frame_count} frames at {result.animation.frames_per_second:.4g} fps")
@@ -186,6 +190,9 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
             "end_nodes": {int(n): rig.geometric.positions[n].round(6).tolist() for n in rig.geometric.end_nodes},
             "joints": {n: rig.positions[i].round(6).tolist() for i, n in enumerate(rig.joint_names)},
             "timings": result.timings,
+            "voxel_length": float(rig.geometric.voxel_length),
+            "limb_confidence": None if result.proposal is None else result.proposal.confidence,
+            "diagnostics": rig.diagnostics,
         }
         print(json.dumps(summary, indent=2))
     return 0

@@ -174,7 +174,8 @@ def extract_labelled(
 
 @dataclass
 class RigResult:
-    """Everything :func:`rig_to_usd` made: the rig, its weights and motion, and stage times [s]."""
+    """Everything :func:`rig_to_usd` made: the rig, its weights and motion, stage times [s], and the
+    automatic limb proposal it rigged with (``None`` where the user picked all five limbs)."""
 
     mesh: Mesh
     rig: Rig
@@ -183,6 +184,7 @@ class RigResult:
     animation: JointAnimation | None
     path: Path | None
     timings: dict[str, float] = field(default_factory=dict)
+    proposal: LimbProposal | None = None
 
 
 def rig(
@@ -325,4 +327,4 @@ def rig_to_usd(
                 debug=debug_layer,
                 metadata=metadata,
             )
-    return RigResult(mesh, fitted, indices, weights, animation, path, stages.timings)
+    return RigResult(mesh, fitted, indices, weights, animation, path, stages.timings, labelled.proposal)
