@@ -171,7 +171,8 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
         say(f"labelled automatically at a voxel edge of {edge:.4g} (lowest confidence {lowest:.2f})")
     say(f"root: hip node {rig.hip_node}, chest node {rig.chest_node}; {rig.joint_count} joints")
     if result.animation is not None:
-        say(f"motion: {result.animation.frame_count} frames at {result.animation.frames_per_second:.4g} fps")
+        count = result.animation.frame_count
+        say(f"motion: {count} frame{'s' if count != 1 else ''} at {result.animation.frames_per_second:.4g} fps")
     if result.path is not None:
         say(f"wrote {result.path}")
     if args.preview:

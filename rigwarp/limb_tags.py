@@ -317,7 +317,7 @@ def _resolve_override(logic: LogicSkeleton, tag: str, name: str) -> int:
         return folded[0]
     close = difflib.get_close_matches(str(name), names, n=5, cutoff=0.5)
     hint = f"; close names: {', '.join(close)}" if close else f"; joints: {', '.join(names[:40])}"
-    raise InputError(f"{_where(logic)}limb_joints[{tag!r}] = {name!r} is not a joint of the skeleton{hint}")
+    raise InputError(f"{_where(logic)}limb joint {tag}={name}: the skeleton has no joint {name!r}{hint}")
 
 
 def _missing_message(logic: LogicSkeleton, missing: list[str], found: dict[str, int]) -> str:

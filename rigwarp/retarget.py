@@ -73,8 +73,12 @@ def retarget_motion(
     if stride < 1:
         raise InputError(f"stride must be >= 1, got {stride}")
     first, stop = (0, motion.frame_count) if frame_range is None else frame_range
+    if first >= stop:
+        raise InputError(f"frame range {first}:{stop} is empty or reversed; give FIRST:STOP with FIRST < STOP")
     if not 0 <= first < stop <= motion.frame_count:
-        raise InputError(f"frame range {first}..{stop} is outside the motion's 0..{motion.frame_count} frames")
+        raise InputError(
+            f"frame range {first}:{stop} is outside the motion's frames 0:{motion.frame_count} (stop exclusive)"
+        )
     frames = np.arange(first, stop, stride)
     parents = rig.parents
     up = {"Y": 1, "Z": 2}.get(str(up_axis).upper())

@@ -67,6 +67,8 @@ def check_asset(
 def check_output_path(path: str | os.PathLike, suffixes: Sequence[str], format_name: str) -> Path:
     """The output path, checked: a known suffix, an existing folder, not a folder itself."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; give a file name ending in {', '.join(suffixes)}")
     if path.suffix.lower() not in suffixes:
         raise InputError(
             f"{path}: cannot write {format_name} with suffix {path.suffix or '(none)'!r}; "

@@ -278,7 +278,7 @@ def test_bad_overrides_are_rejected():
     logic = _humanoid("Hips", "Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
     with pytest.raises(InputError, match=r"unknown limb tag.*'tail'.*valid tags: hips, head, left_hand"):
         find_limb_joints(logic, {"tail": "Head"})
-    with pytest.raises(InputError, match=r"'LeftHnd' is not a joint.*close names: LeftHand"):
+    with pytest.raises(InputError, match=r"the skeleton has no joint 'LeftHnd'.*close names: LeftHand"):
         find_limb_joints(logic, {"left_hand": "LeftHnd"})
     with pytest.raises(InputError, match=r"limb joints overlap: left_hand .* the same joint as right_hand"):
         find_limb_joints(logic, {"right_hand": "LeftHand"})
@@ -337,7 +337,7 @@ def test_limb_joint_head_override_takes_effect(shared_data):
     assert logic.joint_names[neck.joints["head"]] == "Neck"
     assert neck.ends["head"] != named.ends["head"]
     assert logic.joint_names[neck.ends["head"]] in ("Neck", "Head")  # the neck ends where the head starts
-    with pytest.raises(InputError, match="'Haed' is not a joint of the skeleton; close names: Head"):
+    with pytest.raises(InputError, match="limb joint head=Haed: the skeleton has no joint 'Haed'; close names: Head"):
         find_limb_joints(logic, {"head": "Haed"})
 
 

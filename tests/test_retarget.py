@@ -205,3 +205,15 @@ def test_gltf_skin_rigs_another_mesh(shared_data, tmp_path):
     stage = Usd.Stage.Open(str(out))
     animation = next(UsdSkel.Animation(p) for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
     assert len(animation.GetRotationsAttr().GetTimeSamples()) == 48
+
+
+def test_reversed_frame_range_says_so():
+    """Refuse a reversed --frames range as reversed, not as outside the motion."""
+    from rigwarp.errors import InputError
+    from rigwarp.pipeline import rig_to_usd
+    from rigwarp.scenes.mannequin import DEMO_BVH_PATH, build_mannequin, load_demo_limbs
+
+    mannequin = build_mannequin(pose="demo")
+    limbs = {tag: tuple(float(c) for c in point) for tag, point in load_demo_limbs().items()}
+    with pytest.raises(InputError, match=r"frame range 10:5 is empty or reversed"):
+        rig_to_usd(mannequin.mesh, DEMO_BVH_PATH, None, limbs=limbs, frame_range=(10, 5))
