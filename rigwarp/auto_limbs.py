@@ -594,6 +594,43 @@ class _Search:
         if "head" not in self.fixed:
             labels["head"] = self._crown(head_group, hip)
 
+        fit_factor = float(np.exp(-max(0.0, float(energy[best]) - _FIT_ENERGY_FREE) / _FIT_ENERGY_SCALE))
+        confidence, runner_up = self._marginals(rows, prob, labels, side_conf, fit_factor, h, hip, chest, head_group)
+        for tag in LIMBS:
+            if tag not in self.fixed and tag != "head" and self._touches(labels, tag, hip, chest):
+                confidence[tag] *= _CONTACT_FACTOR
+            confidence[tag] = float(np.clip(confidence[tag], 0.0, 1.0))
+        terms, _, _ = self.energy_terms(rows[best : best + 1])
+        return LimbProposal(
+            labels=labels,
+            confidence=confidence,
+            runner_up=runner_up,
+            front_cue=sides.cue,
+            front=sides.front,
+            up=up,
+            hip_node=hip,
+            chest_node=chest,
+            cue_strengths=sides.strengths,
+            fit_energy=float(energy[best]),
+            end_nodes=tuple(int(e) for e in tree.ends),
+            body_energy=self._body_energy(rows[best : best + 1]),
+            energy_terms={k: float(v[0]) for k, v in terms.items()},
+            alternative=_alternative(labels, confidence, runner_up, self.fixed),
+        )
+
+    def _marginals(
+        self,
+        rows: np.ndarray,
+        prob: np.ndarray,
+        labels: Mapping[str, int],
+        side_conf: Mapping[str, float],
+        fit_factor: float,
+        h: int,
+        hip: int,
+        chest: int,
+        head_group: list[int],
+    ) -> tuple[dict[str, float], dict[str, int | None]]:
+        """Each limb's confidence (before contact and clipping) and runner-up node from the (R,) row probabilities."""
         # Marginals: the head's candidate; each hand (foot) pair member, times the side's confidence.
         confidence, runner_up = {}, {}
         rep = self.rep
@@ -601,7 +638,6 @@ class _Search:
         head_p = np.bincount(rows[:, 0], weights=prob, minlength=k)
         hand_p = np.bincount(rows[:, 1], weights=prob, minlength=k) + np.bincount(rows[:, 2], weights=prob, minlength=k)
         foot_p = np.bincount(rows[:, 3], weights=prob, minlength=k) + np.bincount(rows[:, 4], weights=prob, minlength=k)
-        fit_factor = float(np.exp(-max(0.0, float(energy[best]) - _FIT_ENERGY_FREE) / _FIT_ENERGY_SCALE))
         same_upper, same_lower = self._same_limb(chest), self._same_limb(hip)
         index_of = {int(e): i for i, e in enumerate(rep)}
         in_head = np.zeros(k, dtype=bool)
@@ -631,31 +667,14 @@ class _Search:
                 runner_up[tag] = mate  # the likelier mistake is a left/right swap
             else:
                 runner_up[tag] = spare[0]
-        for tag in LIMBS:
-            if tag not in self.fixed and tag != "head" and self._touches(labels, tag, hip, chest):
-                confidence[tag] *= _CONTACT_FACTOR
-            confidence[tag] = float(np.clip(confidence[tag], 0.0, 1.0))
-        terms, _, _ = self.energy_terms(rows[best : best + 1])
+        return confidence, runner_up
+
+    def _body_energy(self, best_row: np.ndarray) -> float:
+        """The body-plan energy terms' sum for one (1, 5) assignment row, with human proportions."""
         # The body-plan energy uses human proportions whatever the skeleton (what is a human does not depend on it).
-        human = _Search(tree, self.cands, _proportions(None), self.fixed)
-        human_terms, _, _ = human.energy_terms(rows[best : best + 1])
-        body_energy = sum(float(v[0]) for k, v in human_terms.items() if k.startswith(_BODY_PLAN_TERMS))
-        return LimbProposal(
-            labels=labels,
-            confidence=confidence,
-            runner_up=runner_up,
-            front_cue=sides.cue,
-            front=sides.front,
-            up=up,
-            hip_node=hip,
-            chest_node=chest,
-            cue_strengths=sides.strengths,
-            fit_energy=float(energy[best]),
-            end_nodes=tuple(int(e) for e in tree.ends),
-            body_energy=body_energy,
-            energy_terms={k: float(v[0]) for k, v in terms.items()},
-            alternative=_alternative(labels, confidence, runner_up, self.fixed),
-        )
+        human = _Search(self.tree, self.cands, _proportions(None), self.fixed)
+        human_terms, _, _ = human.energy_terms(best_row)
+        return sum(float(v[0]) for k, v in human_terms.items() if k.startswith(_BODY_PLAN_TERMS))
 
     def _head_group(self, h: int, others: tuple[int, ...], chest: int) -> list[int]:
         """Candidates that are parts of the head ``h``: face stubs, ears, a crown split off at the neck.
