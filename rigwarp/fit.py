@@ -176,61 +176,14 @@ def fit(
 
     rest_world = logic.world_rest_transforms()
     rest_positions = rest_world[:, :3, 3]
-    chains = _logic_chains(logic, tags)
-    positions = np.full((logic.joint_count, 3), np.nan)
-    chain_scale = np.full(logic.joint_count, np.nan)
-
-    paths = {
-        "spine": geometric.path(hip, chest),
-        "head": geometric.path(chest, limb_nodes["head"]),
-        "left_hand": geometric.path(chest, limb_nodes["left_hand"]),
-        "right_hand": geometric.path(chest, limb_nodes["right_hand"]),
-        "left_foot": geometric.path(hip, limb_nodes["left_foot"]),
-        "right_foot": geometric.path(hip, limb_nodes["right_foot"]),
-    }
-    if joint_placement == "paper":
-        # One chain per limb from the hips joint, on the tree path from the hip node (see the module docstring).
-        chains = {tag: _path_up(logic.parents, tags.ends[tag], tags.hips) for tag in LIMBS}
-        paths = {tag: geometric.path(hip, limb_nodes[tag]) for tag in LIMBS}
-    elif _spine_share(geometric.path_length(paths["spine"]), geometric.path_length(paths["head"])) < 0.25 * (
-        _spine_share(_chain_length(rest_positions, chains["spine"]), _chain_length(rest_positions, chains["head"]))
-    ):
-        # The geometric spine is too short for the logic one: spread spine and head joints along hip -> head.
-        chains["head"] = chains["spine"][:-1] + chains["head"]
-        paths["head"] = geometric.path(hip, limb_nodes["head"])
-        chains["spine"], paths["spine"] = chains["spine"][:1], paths["spine"][:1]
-    curves = {name: (geometric.positions[nodes], geometric.thickness[nodes]) for name, nodes in paths.items()}
-    if joint_placement == "refined" and len(chains["spine"]) > 1:
-        _raise_fused_hip(curves, chains, rest_positions, geometric.voxel_length)
-        _raise_fused_chest(curves, chains, rest_positions)
-        spine, spine_thickness = curves["spine"]
-        hips_position = hips_below_node(spine, float(spine_thickness[0]))
-        # The spine chain starts at the hips joint, below the hip point.
-        curves["spine"] = (
-            np.vstack([hips_position[None], spine]),
-            np.concatenate([spine_thickness[:1], spine_thickness]),
-        )
+    chains, paths = _chains_and_paths(logic, geometric, tags, limb_nodes, hip, chest, rest_positions, joint_placement)
+    curves = _chain_curves(geometric, chains, paths, rest_positions, joint_placement)
 
     global_scale = _global_scale(rest_positions, chains, curves)
     solid = SolidDistance(geometric.solid)
-    placed_by: dict[int, str] = {}  # chain joint -> the chain that placed it
-    for name, chain in chains.items():
-        polyline, thickness = curves[name]
-        logic_length = _chain_length(rest_positions, chain)
-        geo_length = _polyline_length(polyline)
-        fractions = _cumulative_fractions(rest_positions[chain])
-        if joint_placement == "refined" and name in _FROM_END_CHAINS and geo_length > 0:
-            fractions = _fractions_from_end(fractions, logic_length * global_scale, geo_length)
-        if joint_placement == "refined":
-            fractions = refine_fractions(
-                polyline, thickness, fractions, chain=name, voxel_length=geometric.voxel_length
-            )
-        points = _points_at_fractions(polyline, fractions)
-        for joint, point in zip(chain, points, strict=True):
-            if np.isnan(positions[joint, 0]):  # the first chain to reach a shared joint places it
-                positions[joint] = point
-                chain_scale[joint] = geo_length / logic_length if logic_length > 0 else np.nan
-                placed_by[joint] = name
+    positions, chain_scale, placed_by = _place_chain_joints(
+        logic.joint_count, chains, curves, rest_positions, global_scale, geometric.voxel_length, joint_placement
+    )
     if joint_placement == "refined":
         _place_fused_shoulders(positions, chains, tags, rest_positions, global_scale, solid)
     chain_scale[np.isnan(chain_scale)] = global_scale
@@ -263,6 +216,93 @@ def fit(
 # arms, whose logic chains start at the chest joint, often well below and behind the point where the
 # arm's curve leaves the spine's. Measured on the posed benchmark: the head and legs do better by fractions.
 _FROM_END_CHAINS = ("left_hand", "right_hand")
+
+
+def _chains_and_paths(
+    logic: LogicSkeleton,
+    geometric: GeometricSkeleton,
+    tags: LimbJoints,
+    limb_nodes: Mapping[str, int],
+    hip: int,
+    chest: int,
+    rest_positions: np.ndarray,
+    joint_placement: str,
+) -> tuple[dict[str, list[int]], dict[str, np.ndarray]]:
+    """The logic chains (name -> joint ids) and their tree paths (name -> node ids) for ``joint_placement``."""
+    chains = _logic_chains(logic, tags)
+    paths = {
+        "spine": geometric.path(hip, chest),
+        "head": geometric.path(chest, limb_nodes["head"]),
+        "left_hand": geometric.path(chest, limb_nodes["left_hand"]),
+        "right_hand": geometric.path(chest, limb_nodes["right_hand"]),
+        "left_foot": geometric.path(hip, limb_nodes["left_foot"]),
+        "right_foot": geometric.path(hip, limb_nodes["right_foot"]),
+    }
+    if joint_placement == "paper":
+        # One chain per limb from the hips joint, on the tree path from the hip node (see the module docstring).
+        chains = {tag: _path_up(logic.parents, tags.ends[tag], tags.hips) for tag in LIMBS}
+        paths = {tag: geometric.path(hip, limb_nodes[tag]) for tag in LIMBS}
+    elif _spine_share(geometric.path_length(paths["spine"]), geometric.path_length(paths["head"])) < 0.25 * (
+        _spine_share(_chain_length(rest_positions, chains["spine"]), _chain_length(rest_positions, chains["head"]))
+    ):
+        # The geometric spine is too short for the logic one: spread spine and head joints along hip -> head.
+        chains["head"] = chains["spine"][:-1] + chains["head"]
+        paths["head"] = geometric.path(hip, limb_nodes["head"])
+        chains["spine"], paths["spine"] = chains["spine"][:1], paths["spine"][:1]
+    return chains, paths
+
+
+def _chain_curves(
+    geometric: GeometricSkeleton,
+    chains: dict[str, list[int]],
+    paths: dict[str, np.ndarray],
+    rest_positions: np.ndarray,
+    joint_placement: str,
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Each chain's curve: (points (N,3) [mesh units], thickness (N,)), the hip and chest moved when refined."""
+    curves = {name: (geometric.positions[nodes], geometric.thickness[nodes]) for name, nodes in paths.items()}
+    if joint_placement == "refined" and len(chains["spine"]) > 1:
+        _raise_fused_hip(curves, chains, rest_positions, geometric.voxel_length)
+        _raise_fused_chest(curves, chains, rest_positions)
+        spine, spine_thickness = curves["spine"]
+        hips_position = hips_below_node(spine, float(spine_thickness[0]))
+        # The spine chain starts at the hips joint, below the hip point.
+        curves["spine"] = (
+            np.vstack([hips_position[None], spine]),
+            np.concatenate([spine_thickness[:1], spine_thickness]),
+        )
+    return curves
+
+
+def _place_chain_joints(
+    joint_count: int,
+    chains: dict[str, list[int]],
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+    rest_positions: np.ndarray,
+    global_scale: float,
+    voxel_length: float,
+    joint_placement: str,
+) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
+    """Chain joints on their curves: positions (J,3) [mesh units], scales (J,) (NaN off chains), joint -> chain."""
+    positions = np.full((joint_count, 3), np.nan)
+    chain_scale = np.full(joint_count, np.nan)
+    placed_by: dict[int, str] = {}  # chain joint -> the chain that placed it
+    for name, chain in chains.items():
+        polyline, thickness = curves[name]
+        logic_length = _chain_length(rest_positions, chain)
+        geo_length = _polyline_length(polyline)
+        fractions = _cumulative_fractions(rest_positions[chain])
+        if joint_placement == "refined" and name in _FROM_END_CHAINS and geo_length > 0:
+            fractions = _fractions_from_end(fractions, logic_length * global_scale, geo_length)
+        if joint_placement == "refined":
+            fractions = refine_fractions(polyline, thickness, fractions, chain=name, voxel_length=voxel_length)
+        points = _points_at_fractions(polyline, fractions)
+        for joint, point in zip(chain, points, strict=True):
+            if np.isnan(positions[joint, 0]):  # the first chain to reach a shared joint places it
+                positions[joint] = point
+                chain_scale[joint] = geo_length / logic_length if logic_length > 0 else np.nan
+                placed_by[joint] = name
+    return positions, chain_scale, placed_by
 
 
 def _fractions_from_end(fractions: np.ndarray, logic_length: float, geo_length: float) -> np.ndarray:
