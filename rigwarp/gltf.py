@@ -364,19 +364,8 @@ def _add_parts(gltf, buffer, mesh: Mesh, positions, rotation, joint_indices, joi
     sets += [("color", name, pv) for name, pv in mesh.color_sets.items()]
     nodes = []
     for part in split_parts(mesh):
-        # Split key per corner: the vertex plus the index of each faceVarying primvar.
-        columns = [part.vertex_ids[part.corners]]
-        for _kind, _name, pv in sets:
-            if pv.interpolation != "vertex":
-                columns.append(np.asarray(pv.indices, np.int64)[part.corner_ids])
-        keys = np.stack(columns, axis=1)
-        unique, corner_vertex = np.unique(keys, axis=0, return_inverse=True)
-        corner_vertex = corner_vertex.reshape(-1)
+        unique, corner_vertex = _split_corners(part, sets)
         source = unique[:, 0]  # mesh vertex of each written vertex
-
-        def values_of(pv, column, source=source, unique=unique):
-            return np.asarray(pv.values)[source if pv.interpolation == "vertex" else unique[:, column]]
-
         attributes = pygltflib.Attributes(
             POSITION=buffer.add(
                 positions[source],
@@ -386,80 +375,10 @@ def _add_parts(gltf, buffer, mesh: Mesh, positions, rotation, joint_indices, joi
                 with_bounds=True,
             )
         )
-        column = 1
-        uv_index = color_index = 0
-        for kind, _name, pv in sets:
-            values = values_of(pv, column)
-            column += pv.interpolation != "vertex"
-            if kind == "uv":
-                uv = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)  # glTF's v runs down the image
-                setattr(
-                    attributes,
-                    f"TEXCOORD_{uv_index}",
-                    buffer.add(
-                        uv, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC2, target=pygltflib.ARRAY_BUFFER
-                    ),
-                )
-                uv_index += 1
-            elif kind == "normal":
-                turned = values @ rotation.T
-                turned /= np.maximum(np.linalg.norm(turned, axis=1, keepdims=True), 1e-20)
-                attributes.NORMAL = buffer.add(
-                    turned, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC3, target=pygltflib.ARRAY_BUFFER
-                )
-            else:
-                rgba = np.clip(values, 0.0, 1.0)
-                setattr(
-                    attributes,
-                    f"COLOR_{color_index}",
-                    buffer.add(
-                        rgba,
-                        component_type=pygltflib.FLOAT,
-                        accessor_type=pygltflib.VEC4 if rgba.shape[1] == 4 else pygltflib.VEC3,
-                        target=pygltflib.ARRAY_BUFFER,
-                    ),
-                )
-                color_index += 1
+        _add_primvar_attributes(attributes, buffer, sets, unique, rotation)
         if part.skinned:
-            for k in range(joints.shape[1] // _INFLUENCES_PER_SET):
-                span = slice(k * _INFLUENCES_PER_SET, (k + 1) * _INFLUENCES_PER_SET)
-                setattr(
-                    attributes,
-                    f"JOINTS_{k}",
-                    buffer.add(
-                        joints[source, span],
-                        component_type=joint_component,
-                        accessor_type=pygltflib.VEC4,
-                        target=pygltflib.ARRAY_BUFFER,
-                    ),
-                )
-                setattr(
-                    attributes,
-                    f"WEIGHTS_{k}",
-                    buffer.add(
-                        influence_weights[source, span],
-                        component_type=pygltflib.FLOAT,
-                        accessor_type=pygltflib.VEC4,
-                        target=pygltflib.ARRAY_BUFFER,
-                    ),
-                )
-        triangles = fan_triangles(part.counts)
-        triangle_material = np.repeat(part.materials, np.maximum(part.counts - 2, 0))
-        primitives = []
-        for m in np.unique(triangle_material).tolist() if len(triangles) else [-1]:
-            chosen = corner_vertex[triangles[triangle_material == m]] if len(triangles) else np.zeros((0, 3), int)
-            index_accessor = buffer.add(
-                chosen.reshape(-1),
-                component_type=pygltflib.UNSIGNED_INT,
-                accessor_type=pygltflib.SCALAR,
-                target=pygltflib.ELEMENT_ARRAY_BUFFER,
-            )
-            material = 0 if materials is None else (materials[m] if 0 <= m < len(materials) else None)
-            primitives.append(
-                pygltflib.Primitive(
-                    attributes=attributes, indices=index_accessor, material=material, mode=pygltflib.TRIANGLES
-                )
-            )
+            _add_skin_attributes(attributes, buffer, joints[source], influence_weights[source], joint_component)
+        primitives = _part_primitives(buffer, part, corner_vertex, attributes, materials)
         gltf.meshes.append(pygltflib.Mesh(name=part.name or "mesh", primitives=primitives))
         nodes.append((len(gltf.meshes) - 1, part.skinned, part.name))
     out = []
@@ -467,6 +386,105 @@ def _add_parts(gltf, buffer, mesh: Mesh, positions, rotation, joint_indices, joi
         gltf.nodes.append(pygltflib.Node(name=name or "mesh", mesh=mesh_index, skin=0 if skinned else None))
         out.append((len(gltf.nodes) - 1, skinned))
     return out
+
+
+def _split_corners(part, sets: list) -> tuple[np.ndarray, np.ndarray]:
+    """Written vertices of a part: unique split keys (W, 1 + faceVarying sets) and each corner's vertex (C,)."""
+    # Split key per corner: the vertex plus the index of each faceVarying primvar.
+    columns = [part.vertex_ids[part.corners]]
+    for _kind, _name, pv in sets:
+        if pv.interpolation != "vertex":
+            columns.append(np.asarray(pv.indices, np.int64)[part.corner_ids])
+    keys = np.stack(columns, axis=1)
+    unique, corner_vertex = np.unique(keys, axis=0, return_inverse=True)
+    return unique, corner_vertex.reshape(-1)
+
+
+def _add_primvar_attributes(attributes, buffer, sets: list, unique: np.ndarray, rotation: np.ndarray) -> None:
+    """Add TEXCOORD_n, NORMAL (turned by ``rotation`` (3,3)) and COLOR_n per written vertex to ``attributes``."""
+    source = unique[:, 0]
+    column = 1
+    uv_index = color_index = 0
+    for kind, _name, pv in sets:
+        values = np.asarray(pv.values)[source if pv.interpolation == "vertex" else unique[:, column]]
+        column += pv.interpolation != "vertex"
+        if kind == "uv":
+            uv = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)  # glTF's v runs down the image
+            setattr(
+                attributes,
+                f"TEXCOORD_{uv_index}",
+                buffer.add(
+                    uv, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC2, target=pygltflib.ARRAY_BUFFER
+                ),
+            )
+            uv_index += 1
+        elif kind == "normal":
+            turned = values @ rotation.T
+            turned /= np.maximum(np.linalg.norm(turned, axis=1, keepdims=True), 1e-20)
+            attributes.NORMAL = buffer.add(
+                turned, component_type=pygltflib.FLOAT, accessor_type=pygltflib.VEC3, target=pygltflib.ARRAY_BUFFER
+            )
+        else:
+            rgba = np.clip(values, 0.0, 1.0)
+            setattr(
+                attributes,
+                f"COLOR_{color_index}",
+                buffer.add(
+                    rgba,
+                    component_type=pygltflib.FLOAT,
+                    accessor_type=pygltflib.VEC4 if rgba.shape[1] == 4 else pygltflib.VEC3,
+                    target=pygltflib.ARRAY_BUFFER,
+                ),
+            )
+            color_index += 1
+
+
+def _add_skin_attributes(attributes, buffer, joints: np.ndarray, weights: np.ndarray, joint_component: int) -> None:
+    """Add JOINTS_k/WEIGHTS_k, four influences a set, from joints and weights (W, 4 * sets) to ``attributes``."""
+    for k in range(joints.shape[1] // _INFLUENCES_PER_SET):
+        span = slice(k * _INFLUENCES_PER_SET, (k + 1) * _INFLUENCES_PER_SET)
+        setattr(
+            attributes,
+            f"JOINTS_{k}",
+            buffer.add(
+                joints[:, span],
+                component_type=joint_component,
+                accessor_type=pygltflib.VEC4,
+                target=pygltflib.ARRAY_BUFFER,
+            ),
+        )
+        setattr(
+            attributes,
+            f"WEIGHTS_{k}",
+            buffer.add(
+                weights[:, span],
+                component_type=pygltflib.FLOAT,
+                accessor_type=pygltflib.VEC4,
+                target=pygltflib.ARRAY_BUFFER,
+            ),
+        )
+
+
+def _part_primitives(buffer, part, corner_vertex: np.ndarray, attributes, materials: list | None) -> list:
+    """One triangle primitive per material of a part (one without triangles if it has none), sharing ``attributes``."""
+    triangles = fan_triangles(part.counts)
+    triangle_material = np.repeat(part.materials, np.maximum(part.counts - 2, 0))
+    primitives = []
+    for m in np.unique(triangle_material).tolist() if len(triangles) else [-1]:
+        chosen = corner_vertex[triangles[triangle_material == m]] if len(triangles) else np.zeros((0, 3), int)
+        index_accessor = buffer.add(
+            chosen.reshape(-1),
+            component_type=pygltflib.UNSIGNED_INT,
+            accessor_type=pygltflib.SCALAR,
+            target=pygltflib.ELEMENT_ARRAY_BUFFER,
+        )
+        material = 0 if materials is None else (materials[m] if 0 <= m < len(materials) else None)
+        primitives.append(
+            pygltflib.Primitive(
+                attributes=attributes, indices=index_accessor, material=material, mode=pygltflib.TRIANGLES
+            )
+        )
+    return primitives
 
 
 def _add_materials(gltf, buffer, materials) -> list[int]:
