@@ -390,7 +390,7 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
     """Every UsdGeom.Mesh of the stage in world space, as an asset: one part per prim, its polygons,
     its UV primvars (``texCoord2f``) and normals per corner (faceVarying, whatever the source's
     interpolation, so that prims of different kinds merge), displayColor per vertex where authored so."""
-    from pxr import Sdf, Usd, UsdGeom
+    from pxr import Usd, UsdGeom
 
     stage = open_usd_stage(path)
     vertices_list, counts_list, corners_list, parts, offset, polygon_at = [], [], [], [], 0, 0
@@ -401,54 +401,19 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
         if not prim.IsA(UsdGeom.Mesh):
             continue
         mesh = UsdGeom.Mesh(prim)
-        points = mesh.GetPointsAttr().Get(time)
-        counts = mesh.GetFaceVertexCountsAttr().Get(time)
-        indices = mesh.GetFaceVertexIndicesAttr().Get(time)
-        if not points or not counts or not indices:
+        arrays = _usd_mesh_arrays(path, prim, mesh, time)
+        if arrays is None:
             continue
-        points = np.asarray(points, dtype=np.float64)
-        counts = np.asarray(counts, dtype=np.int64)
-        indices = np.asarray(indices, dtype=np.int64)
-        if counts.sum() != len(indices) or (counts < 3).any():
-            raise InputError(f"{path}: {prim.GetPath()}: faceVertexCounts do not match faceVertexIndices")
-        if indices.min() < 0 or indices.max() >= len(points):
-            raise InputError(f"{path}: {prim.GetPath()}: a face vertex index is outside 0..{len(points) - 1}")
-        world = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64)
-        points = points @ world[:3, :3] + world[3, :3]  # Gf matrices act on row vectors
+        points, counts, indices, world = arrays
         prim_index = len(vertices_list)
         api = UsdGeom.PrimvarsAPI(prim)
-        for primvar in api.GetPrimvars():
-            if primvar.GetTypeName() not in (Sdf.ValueTypeNames.TexCoord2fArray, Sdf.ValueTypeNames.Float2Array):
-                continue
-            values = _usd_corner_values(primvar, indices, counts, time)
-            if values is not None:
-                corner_values.setdefault(primvar.GetPrimvarName(), [None] * prim_index)
-                corner_values[primvar.GetPrimvarName()].append(values)
+        for name, values in _usd_uv_values(api, indices, counts, time):
+            corner_values.setdefault(name, [None] * prim_index)
+            corner_values[name].append(values)
         for table in corner_values.values():
             table.extend([None] * (prim_index + 1 - len(table)))
-        normals = None
-        normals_primvar = api.GetPrimvar("normals")
-        if normals_primvar and normals_primvar.HasAuthoredValue():
-            normals = _usd_corner_values(normals_primvar, indices, counts, time)
-        elif mesh.GetNormalsAttr().HasAuthoredValue():
-            raw = np.asarray(mesh.GetNormalsAttr().Get(time), np.float64)
-            interp = mesh.GetNormalsInterpolation()
-            normals = (
-                raw[indices]
-                if interp in ("vertex", "varying") and len(raw) == len(points)
-                else (raw if interp == "faceVarying" and len(raw) == len(indices) else None)
-            )
-        if normals is not None:
-            normals = normals @ np.linalg.inv(world[:3, :3])  # row vectors: n' = n M^-T
-            normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
-        normal_values.append(normals)
-        color = mesh.GetDisplayColorPrimvar()
-        colors = None
-        if color and color.HasAuthoredValue() and color.GetInterpolation() in ("vertex", "varying"):
-            raw = color.ComputeFlattened(time)
-            if raw is not None and len(raw) == len(points):
-                colors = np.asarray(raw, np.float64)
-        color_values.append(colors)
+        normal_values.append(_usd_normals(mesh, api, points, counts, indices, world, time))
+        color_values.append(_usd_vertex_colors(mesh, points, time))
         vertices_list.append(points)
         counts_list.append(counts)
         corners_list.append(indices + offset)
@@ -482,6 +447,71 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
         parts=tuple(parts),
     )
     return None, None, up_axis, meters, asset
+
+
+def _usd_mesh_arrays(path: Path, prim, mesh, time) -> tuple[np.ndarray, ...] | None:
+    """A mesh prim's world points (V,3), counts (F,), indices (C,) and Gf world matrix (4,4), or None if empty."""
+    from pxr import UsdGeom
+
+    points = mesh.GetPointsAttr().Get(time)
+    counts = mesh.GetFaceVertexCountsAttr().Get(time)
+    indices = mesh.GetFaceVertexIndicesAttr().Get(time)
+    if not points or not counts or not indices:
+        return None
+    points = np.asarray(points, dtype=np.float64)
+    counts = np.asarray(counts, dtype=np.int64)
+    indices = np.asarray(indices, dtype=np.int64)
+    if counts.sum() != len(indices) or (counts < 3).any():
+        raise InputError(f"{path}: {prim.GetPath()}: faceVertexCounts do not match faceVertexIndices")
+    if indices.min() < 0 or indices.max() >= len(points):
+        raise InputError(f"{path}: {prim.GetPath()}: a face vertex index is outside 0..{len(points) - 1}")
+    world = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64)
+    points = points @ world[:3, :3] + world[3, :3]  # Gf matrices act on row vectors
+    return points, counts, indices, world
+
+
+def _usd_uv_values(api, indices: np.ndarray, counts: np.ndarray, time) -> list[tuple[str, np.ndarray]]:
+    """(name, values per corner (C,2)) of each UV primvar (texCoord2f or float2) of a prim, in prim order."""
+    from pxr import Sdf
+
+    found = []
+    for primvar in api.GetPrimvars():
+        if primvar.GetTypeName() not in (Sdf.ValueTypeNames.TexCoord2fArray, Sdf.ValueTypeNames.Float2Array):
+            continue
+        values = _usd_corner_values(primvar, indices, counts, time)
+        if values is not None:
+            found.append((primvar.GetPrimvarName(), values))
+    return found
+
+
+def _usd_normals(mesh, api, points, counts, indices, world, time) -> np.ndarray | None:
+    """A mesh prim's unit world normals per corner (C,3), from the normals primvar or attribute, or None."""
+    normals = None
+    normals_primvar = api.GetPrimvar("normals")
+    if normals_primvar and normals_primvar.HasAuthoredValue():
+        normals = _usd_corner_values(normals_primvar, indices, counts, time)
+    elif mesh.GetNormalsAttr().HasAuthoredValue():
+        raw = np.asarray(mesh.GetNormalsAttr().Get(time), np.float64)
+        interp = mesh.GetNormalsInterpolation()
+        normals = (
+            raw[indices]
+            if interp in ("vertex", "varying") and len(raw) == len(points)
+            else (raw if interp == "faceVarying" and len(raw) == len(indices) else None)
+        )
+    if normals is not None:
+        normals = normals @ np.linalg.inv(world[:3, :3])  # row vectors: n' = n M^-T
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
+    return normals
+
+
+def _usd_vertex_colors(mesh, points: np.ndarray, time) -> np.ndarray | None:
+    """A mesh prim's displayColor per vertex (V,3) where authored per vertex, else None."""
+    color = mesh.GetDisplayColorPrimvar()
+    if color and color.HasAuthoredValue() and color.GetInterpolation() in ("vertex", "varying"):
+        raw = color.ComputeFlattened(time)
+        if raw is not None and len(raw) == len(points):
+            return np.asarray(raw, np.float64)
+    return None
 
 
 def _usd_corner_values(primvar, indices: np.ndarray, counts: np.ndarray, time) -> np.ndarray | None:
