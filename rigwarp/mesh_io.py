@@ -746,12 +746,29 @@ def _obj_index(token: bytes, count: int) -> int:
     return index - 1 if index > 0 else count + index
 
 
-def _read_obj_asset(path: Path) -> dict:
-    """Read an OBJ with its groups, ``vt``/``vn`` per corner, vertex colours and MTL materials.
+@dataclasses.dataclass
+class _ObjTables:
+    """An OBJ's lines as read: per-vertex, per-corner (index or -1) and per-polygon lists, names in first-use order."""
 
-    Raises:
-        _Unexpected: On any line the plain reader should judge (it names the problem).
-    """
+    positions: list  # per vertex [x, y, z]
+    colors: list  # per vertex [r, g, b] or None
+    uvs: list  # per vt [u, v]
+    normals: list  # per vn [x, y, z]
+    counts: list  # per polygon: its corner count
+    corner_v: list  # per corner: vertex index
+    corner_t: list  # per corner: vt index or -1
+    corner_n: list  # per corner: vn index or -1
+    polygon_group: list  # per polygon: group index
+    polygon_material: list  # per polygon: material index or -1
+    group_ids: dict[str, int]
+    material_ids: dict[str, int]
+    libraries: list[str]  # mtllib file names
+    has_t: bool  # any corner has a vt
+    has_n: bool  # any corner has a vn
+
+
+def _read_obj_tables(path: Path) -> _ObjTables:
+    """The OBJ's lines as lists (no arrays built yet); raises ``_Unexpected`` on a line it cannot read."""
     data = path.read_bytes()
     positions, colors, uvs, normals = [], [], [], []
     counts, corner_v, corner_t, corner_n, polygon_group, polygon_material = [], [], [], [], [], []
@@ -814,29 +831,44 @@ def _read_obj_asset(path: Path) -> dict:
             current_material = material_ids.setdefault(rest.decode("utf-8", "replace"), len(material_ids))
         elif head == b"mtllib":
             libraries.append(rest.decode("utf-8", "replace"))
-    if not counts or not positions:
+    return _ObjTables(
+        positions=positions,
+        colors=colors,
+        uvs=uvs,
+        normals=normals,
+        counts=counts,
+        corner_v=corner_v,
+        corner_t=corner_t,
+        corner_n=corner_n,
+        polygon_group=polygon_group,
+        polygon_material=polygon_material,
+        group_ids=group_ids,
+        material_ids=material_ids,
+        libraries=libraries,
+        has_t=has_t,
+        has_n=has_n,
+    )
+
+
+def _read_obj_asset(path: Path) -> dict:
+    """Read an OBJ with its groups, ``vt``/``vn`` per corner, vertex colours and MTL materials.
+
+    Raises:
+        _Unexpected: On any line the plain reader should judge (it names the problem).
+    """
+    t = _read_obj_tables(path)
+    if not t.counts or not t.positions:
         raise _Unexpected
-    vertices = np.asarray(positions, np.float64)
+    vertices = np.asarray(t.positions, np.float64)
     if not np.isfinite(vertices).all():
         raise _Unexpected
-    counts_a = np.asarray(counts, np.int64)
-    corner_v_a = np.asarray(corner_v, np.int64)
-    polygon_group_a = np.asarray(polygon_group, np.int64)
-    names = list(group_ids)
-    parts = tuple(MeshPart(names[g], np.flatnonzero(polygon_group_a == g)) for g in range(len(names)))
-
-    def face_varying(table, corner_ids, width):
-        values = np.asarray(table, np.float64).reshape(-1, width)
-        ids = np.asarray(corner_ids, np.int64)
-        if (ids < 0).any():  # corners without a value get an added zero row
-            values = np.vstack([values, np.zeros((1, width))])
-            ids = np.where(ids < 0, len(values) - 1, ids)
-        return Primvar(values, "faceVarying", ids)
-
-    uv_sets = {"st": face_varying(uvs, corner_t, 2)} if has_t else {}
+    polygon_group = np.asarray(t.polygon_group, np.int64)
+    names = list(t.group_ids)
+    parts = tuple(MeshPart(names[g], np.flatnonzero(polygon_group == g)) for g in range(len(names)))
+    uv_sets = {"st": _obj_face_varying(t.uvs, t.corner_t, 2)} if t.has_t else {}
     normal_pv = None
-    if has_n:
-        normal_pv = face_varying(normals, corner_n, 3)
+    if t.has_n:
+        normal_pv = _obj_face_varying(t.normals, t.corner_n, 3)
         lengths = np.linalg.norm(normal_pv.values, axis=1, keepdims=True)
         normal_pv = Primvar(
             np.where(lengths > 1e-20, normal_pv.values / np.maximum(lengths, 1e-20), 0.0),
@@ -844,20 +876,30 @@ def _read_obj_asset(path: Path) -> dict:
             normal_pv.indices,
         )
     color_sets = {}
-    if colors and all(c is not None for c in colors):
-        color_sets["displayColor"] = Primvar(np.asarray(colors, np.float64), "vertex")
-    materials = _read_mtl(path, libraries, list(material_ids))
+    if t.colors and all(c is not None for c in t.colors):
+        color_sets["displayColor"] = Primvar(np.asarray(t.colors, np.float64), "vertex")
+    materials = _read_mtl(path, t.libraries, list(t.material_ids))
     return dict(
         vertices=vertices,
-        polygon_counts=counts_a,
-        polygon_indices=corner_v_a,
+        polygon_counts=np.asarray(t.counts, np.int64),
+        polygon_indices=np.asarray(t.corner_v, np.int64),
         uv_sets=uv_sets,
         normals=normal_pv,
         color_sets=color_sets,
         materials=materials,
-        polygon_materials=np.asarray(polygon_material, np.int64) if material_ids else None,
+        polygon_materials=np.asarray(t.polygon_material, np.int64) if t.material_ids else None,
         parts=parts,
     )
+
+
+def _obj_face_varying(table: list, corner_ids: list, width: int) -> Primvar:
+    """A faceVarying primvar from per-element rows (N, width) and per-corner ids (C,), -1 meaning none."""
+    values = np.asarray(table, np.float64).reshape(-1, width)
+    ids = np.asarray(corner_ids, np.int64)
+    if (ids < 0).any():  # corners without a value get an added zero row
+        values = np.vstack([values, np.zeros((1, width))])
+        ids = np.where(ids < 0, len(values) - 1, ids)
+    return Primvar(values, "faceVarying", ids)
 
 
 def _read_mtl(path: Path, libraries: list[str], names: list[str]) -> tuple[Material, ...]:
