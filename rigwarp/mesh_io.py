@@ -1076,20 +1076,8 @@ def _read_gltf_asset(path: Path) -> dict:
     if not gltf.meshes:
         raise _Unexpected
     buffers = _gltf_buffers(gltf, blob, path)
-    scene = gltf.scenes[gltf.scene or 0] if gltf.scenes else None
     nodes = gltf.nodes or []
-    roots = scene.nodes if scene is not None else None
-    placed: list[tuple[int, np.ndarray]] = []
-    stack = [(int(r), np.eye(4), 0) for r in reversed(roots or list(range(len(nodes))))]
-    while stack:
-        node_id, parent, depth = stack.pop()
-        if depth > 256:
-            raise _Unexpected
-        node = nodes[node_id]
-        world = parent @ _gltf_node_matrix(node)
-        if node.mesh is not None:
-            placed.append((node_id, world))
-        stack.extend((int(c), world, depth + 1) for c in reversed(node.children or []))
+    placed = _gltf_placed_meshes(gltf)
     if not placed:
         raise _Unexpected
     pieces = []  # per primitive: positions, normals|None, {set: uv}, {set: color}, triangles, material, part id
@@ -1100,42 +1088,9 @@ def _read_gltf_asset(path: Path) -> dict:
         part_list.append((node.name or mesh.name or f"mesh{node.mesh}", node.skin is not None))
         normal_matrix = np.linalg.inv(world[:3, :3]).T
         for primitive in mesh.primitives:
-            if primitive.mode not in (None, 4):
-                continue  # points and lines carry no surface
-            attributes = primitive.attributes
-            if attributes.POSITION is None:
-                continue
-            positions = _gltf_accessor(gltf, buffers, attributes.POSITION)
-            count = len(positions)
-            if primitive.indices is not None:
-                indices = _gltf_accessor(gltf, buffers, primitive.indices).astype(np.int64).reshape(-1)
-            else:
-                indices = np.arange(count, dtype=np.int64)
-            indices = indices[: len(indices) // 3 * 3]
-            if len(indices) and (indices.min() < 0 or indices.max() >= count):
-                raise _Unexpected
-            positions = positions @ world[:3, :3].T + world[:3, 3]
-            normals = None
-            if attributes.NORMAL is not None:
-                normals = _gltf_accessor(gltf, buffers, attributes.NORMAL) @ normal_matrix.T
-                normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
-            uvs, colors = {}, {}
-            for n in range(8):
-                uv = getattr(attributes, f"TEXCOORD_{n}")
-                if uv is not None:
-                    values = _gltf_accessor(gltf, buffers, uv)
-                    uvs["st" if n == 0 else f"st{n}"] = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)
-                color = getattr(attributes, f"COLOR_{n}")
-                if color is not None:
-                    values = _gltf_accessor(gltf, buffers, color)
-                    if values.shape[1] == 3:
-                        values = np.hstack([values, np.ones((count, 1))])
-                    colors["displayColor" if n == 0 else f"color{n}"] = values
-            if np.linalg.det(world[:3, :3]) < 0:
-                indices = indices.reshape(-1, 3)[:, ::-1].reshape(-1)  # a mirroring node flips the winding
-            pieces.append(
-                (positions, normals, uvs, colors, indices.reshape(-1, 3), primitive.material, len(part_list) - 1)
-            )
+            piece = _gltf_primitive_piece(gltf, buffers, primitive, world, normal_matrix)
+            if piece is not None:
+                pieces.append((*piece, len(part_list) - 1))
     if not pieces:
         raise _Unexpected
     offsets = np.cumsum([0] + [len(p[0]) for p in pieces])
@@ -1173,6 +1128,67 @@ def _read_gltf_asset(path: Path) -> dict:
         polygon_materials=polygon_material.astype(np.int64),
         parts=parts,
     )
+
+
+def _gltf_placed_meshes(gltf) -> list[tuple[int, np.ndarray]]:
+    """(node id, world matrix (4,4)) of every mesh node of the scene, depth first; ``_Unexpected`` past depth 256."""
+    scene = gltf.scenes[gltf.scene or 0] if gltf.scenes else None
+    nodes = gltf.nodes or []
+    roots = scene.nodes if scene is not None else None
+    placed: list[tuple[int, np.ndarray]] = []
+    stack = [(int(r), np.eye(4), 0) for r in reversed(roots or list(range(len(nodes))))]
+    while stack:
+        node_id, parent, depth = stack.pop()
+        if depth > 256:
+            raise _Unexpected
+        node = nodes[node_id]
+        world = parent @ _gltf_node_matrix(node)
+        if node.mesh is not None:
+            placed.append((node_id, world))
+        stack.extend((int(c), world, depth + 1) for c in reversed(node.children or []))
+    return placed
+
+
+def _gltf_primitive_piece(gltf, buffers: list[bytes], primitive, world: np.ndarray, normal_matrix: np.ndarray):
+    """One triangle primitive in world space; None for points, lines or a primitive without POSITION.
+
+    Returns:
+        (positions (V,3), normals (V,3) | None, {set: uv (V,2)}, {set: rgba (V,4)}, triangles (T,3), material | None).
+    """
+    if primitive.mode not in (None, 4):
+        return None  # points and lines carry no surface
+    attributes = primitive.attributes
+    if attributes.POSITION is None:
+        return None
+    positions = _gltf_accessor(gltf, buffers, attributes.POSITION)
+    count = len(positions)
+    if primitive.indices is not None:
+        indices = _gltf_accessor(gltf, buffers, primitive.indices).astype(np.int64).reshape(-1)
+    else:
+        indices = np.arange(count, dtype=np.int64)
+    indices = indices[: len(indices) // 3 * 3]
+    if len(indices) and (indices.min() < 0 or indices.max() >= count):
+        raise _Unexpected
+    positions = positions @ world[:3, :3].T + world[:3, 3]
+    normals = None
+    if attributes.NORMAL is not None:
+        normals = _gltf_accessor(gltf, buffers, attributes.NORMAL) @ normal_matrix.T
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
+    uvs, colors = {}, {}
+    for n in range(8):
+        uv = getattr(attributes, f"TEXCOORD_{n}")
+        if uv is not None:
+            values = _gltf_accessor(gltf, buffers, uv)
+            uvs["st" if n == 0 else f"st{n}"] = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)
+        color = getattr(attributes, f"COLOR_{n}")
+        if color is not None:
+            values = _gltf_accessor(gltf, buffers, color)
+            if values.shape[1] == 3:
+                values = np.hstack([values, np.ones((count, 1))])
+            colors["displayColor" if n == 0 else f"color{n}"] = values
+    if np.linalg.det(world[:3, :3]) < 0:
+        indices = indices.reshape(-1, 3)[:, ::-1].reshape(-1)  # a mirroring node flips the winding
+    return positions, normals, uvs, colors, indices.reshape(-1, 3), primitive.material
 
 
 def _gltf_materials(gltf, path: Path, buffers: list[bytes]) -> tuple[Material, ...]:
