@@ -872,52 +872,11 @@ def _read_gltf_skeleton(path: Path, animation: str | int | None) -> LogicSkeleto
     node_parent = {int(c): i for i, node in enumerate(nodes) for c in (node.children or [])}
     if any(not 0 <= c < len(nodes) for c in node_parent):
         raise InputError(f"{path}: a node lists a child that is out of range")
-    is_joint = {n: k for k, n in enumerate(joint_nodes)}
-
-    def joint_parent(node: int) -> int:
-        seen = set()
-        node = node_parent.get(node, -1)
-        while node >= 0 and node not in is_joint:
-            if node in seen:
-                raise InputError(f"{path}: the node hierarchy has a cycle")
-            seen.add(node)
-            node = node_parent.get(node, -1)
-        return node
-
-    parent_node = [joint_parent(n) for n in joint_nodes]
-    order = _parents_first([is_joint.get(p, -1) for p in parent_node])
-    joint_nodes = [joint_nodes[k] for k in order]
-    is_joint = {n: k for k, n in enumerate(joint_nodes)}
-    parents = np.array([is_joint[p] if p >= 0 else -1 for p in (parent_node[k] for k in order)], dtype=np.int64)
-
+    joint_nodes, parents, order = _gltf_joint_hierarchy(path, joint_nodes, node_parent)
     local_nodes = np.array([_gltf_node_matrix(node) for node in nodes])
-    above = {}  # world transform of the nodes above each root joint
-
-    def world_of(node: int) -> np.ndarray:
-        world, seen = np.eye(4), set()
-        while node >= 0:
-            if node in seen:
-                raise InputError(f"{path}: the node hierarchy has a cycle")
-            seen.add(node)
-            world = local_nodes[node] @ world
-            node = node_parent.get(node, -1)
-        return world
-
-    for k in np.flatnonzero(parents < 0):
-        above[int(k)] = world_of(node_parent.get(joint_nodes[k], -1))
-
+    above = _gltf_above_roots(path, joint_nodes, parents, node_parent, local_nodes)
     joint_count = len(joint_nodes)
-    if skin.inverseBindMatrices is not None:
-        inverse_bind = buffers.accessor(skin.inverseBindMatrices).astype(np.float64)
-        if inverse_bind.shape != (joint_count, 16):
-            raise InputError(
-                f"{path}: skin 0's inverseBindMatrices hold {inverse_bind.shape[0]} MAT4, expected {joint_count}"
-            )
-        inverse_bind = inverse_bind.reshape(-1, 4, 4).transpose(0, 2, 1)[order]  # glTF stores column-major
-    else:
-        inverse_bind = np.tile(np.eye(4), (joint_count, 1, 1))
-    if not np.all(np.isfinite(inverse_bind)) or np.any(np.abs(np.linalg.det(inverse_bind[:, :3, :3])) < 1e-12):
-        raise InputError(f"{path}: skin 0 has a singular or non-finite inverse bind matrix")
+    inverse_bind = _gltf_inverse_bind(path, buffers, skin, joint_count, order)
     bind = np.linalg.inv(inverse_bind)
     roots = np.flatnonzero(parents < 0)
     root_of = np.empty(joint_count, dtype=np.int64)
@@ -941,6 +900,67 @@ def _read_gltf_skeleton(path: Path, animation: str | int | None) -> LogicSkeleto
         motion=motion,
         source=str(path),
     )
+
+
+def _gltf_joint_hierarchy(
+    path: Path, joint_nodes: list[int], node_parent: dict[int, int]
+) -> tuple[list[int], np.ndarray, list[int]]:
+    """Skin joints parents first: their node ids, parents (J,) (root -1) and the order taken from the skin's list."""
+    is_joint = {n: k for k, n in enumerate(joint_nodes)}
+
+    def joint_parent(node: int) -> int:
+        seen = set()
+        node = node_parent.get(node, -1)
+        while node >= 0 and node not in is_joint:
+            if node in seen:
+                raise InputError(f"{path}: the node hierarchy has a cycle")
+            seen.add(node)
+            node = node_parent.get(node, -1)
+        return node
+
+    parent_node = [joint_parent(n) for n in joint_nodes]
+    order = _parents_first([is_joint.get(p, -1) for p in parent_node])
+    joint_nodes = [joint_nodes[k] for k in order]
+    is_joint = {n: k for k, n in enumerate(joint_nodes)}
+    parents = np.array([is_joint[p] if p >= 0 else -1 for p in (parent_node[k] for k in order)], dtype=np.int64)
+    return joint_nodes, parents, order
+
+
+def _gltf_above_roots(
+    path: Path, joint_nodes: list[int], parents: np.ndarray, node_parent: dict[int, int], local_nodes: np.ndarray
+) -> dict[int, np.ndarray]:
+    """Root joint -> world transform (4,4) of the nodes above it (identity where it has none)."""
+    above = {}  # world transform of the nodes above each root joint
+
+    def world_of(node: int) -> np.ndarray:
+        world, seen = np.eye(4), set()
+        while node >= 0:
+            if node in seen:
+                raise InputError(f"{path}: the node hierarchy has a cycle")
+            seen.add(node)
+            world = local_nodes[node] @ world
+            node = node_parent.get(node, -1)
+        return world
+
+    for k in np.flatnonzero(parents < 0):
+        above[int(k)] = world_of(node_parent.get(joint_nodes[k], -1))
+    return above
+
+
+def _gltf_inverse_bind(path: Path, buffers: _GltfBuffers, skin, joint_count: int, order: list[int]) -> np.ndarray:
+    """The skin's inverse bind matrices (J,4,4), column-vector form, in ``order``; identity where the skin has none."""
+    if skin.inverseBindMatrices is not None:
+        inverse_bind = buffers.accessor(skin.inverseBindMatrices).astype(np.float64)
+        if inverse_bind.shape != (joint_count, 16):
+            raise InputError(
+                f"{path}: skin 0's inverseBindMatrices hold {inverse_bind.shape[0]} MAT4, expected {joint_count}"
+            )
+        inverse_bind = inverse_bind.reshape(-1, 4, 4).transpose(0, 2, 1)[order]  # glTF stores column-major
+    else:
+        inverse_bind = np.tile(np.eye(4), (joint_count, 1, 1))
+    if not np.all(np.isfinite(inverse_bind)) or np.any(np.abs(np.linalg.det(inverse_bind[:, :3, :3])) < 1e-12):
+        raise InputError(f"{path}: skin 0 has a singular or non-finite inverse bind matrix")
+    return inverse_bind
 
 
 def _parents_first(parents: list[int]) -> list[int]:
