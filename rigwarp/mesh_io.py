@@ -390,7 +390,7 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
     """Every UsdGeom.Mesh of the stage in world space, as an asset: one part per prim, its polygons,
     its UV primvars (``texCoord2f``) and normals per corner (faceVarying, whatever the source's
     interpolation, so that prims of different kinds merge), displayColor per vertex where authored so."""
-    from pxr import Sdf, Usd, UsdGeom
+    from pxr import Usd, UsdGeom
 
     stage = open_usd_stage(path)
     vertices_list, counts_list, corners_list, parts, offset, polygon_at = [], [], [], [], 0, 0
@@ -401,54 +401,19 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
         if not prim.IsA(UsdGeom.Mesh):
             continue
         mesh = UsdGeom.Mesh(prim)
-        points = mesh.GetPointsAttr().Get(time)
-        counts = mesh.GetFaceVertexCountsAttr().Get(time)
-        indices = mesh.GetFaceVertexIndicesAttr().Get(time)
-        if not points or not counts or not indices:
+        arrays = _usd_mesh_arrays(path, prim, mesh, time)
+        if arrays is None:
             continue
-        points = np.asarray(points, dtype=np.float64)
-        counts = np.asarray(counts, dtype=np.int64)
-        indices = np.asarray(indices, dtype=np.int64)
-        if counts.sum() != len(indices) or (counts < 3).any():
-            raise InputError(f"{path}: {prim.GetPath()}: faceVertexCounts do not match faceVertexIndices")
-        if indices.min() < 0 or indices.max() >= len(points):
-            raise InputError(f"{path}: {prim.GetPath()}: a face vertex index is outside 0..{len(points) - 1}")
-        world = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64)
-        points = points @ world[:3, :3] + world[3, :3]  # Gf matrices act on row vectors
+        points, counts, indices, world = arrays
         prim_index = len(vertices_list)
         api = UsdGeom.PrimvarsAPI(prim)
-        for primvar in api.GetPrimvars():
-            if primvar.GetTypeName() not in (Sdf.ValueTypeNames.TexCoord2fArray, Sdf.ValueTypeNames.Float2Array):
-                continue
-            values = _usd_corner_values(primvar, indices, counts, time)
-            if values is not None:
-                corner_values.setdefault(primvar.GetPrimvarName(), [None] * prim_index)
-                corner_values[primvar.GetPrimvarName()].append(values)
+        for name, values in _usd_uv_values(api, indices, counts, time):
+            corner_values.setdefault(name, [None] * prim_index)
+            corner_values[name].append(values)
         for table in corner_values.values():
             table.extend([None] * (prim_index + 1 - len(table)))
-        normals = None
-        normals_primvar = api.GetPrimvar("normals")
-        if normals_primvar and normals_primvar.HasAuthoredValue():
-            normals = _usd_corner_values(normals_primvar, indices, counts, time)
-        elif mesh.GetNormalsAttr().HasAuthoredValue():
-            raw = np.asarray(mesh.GetNormalsAttr().Get(time), np.float64)
-            interp = mesh.GetNormalsInterpolation()
-            normals = (
-                raw[indices]
-                if interp in ("vertex", "varying") and len(raw) == len(points)
-                else (raw if interp == "faceVarying" and len(raw) == len(indices) else None)
-            )
-        if normals is not None:
-            normals = normals @ np.linalg.inv(world[:3, :3])  # row vectors: n' = n M^-T
-            normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
-        normal_values.append(normals)
-        color = mesh.GetDisplayColorPrimvar()
-        colors = None
-        if color and color.HasAuthoredValue() and color.GetInterpolation() in ("vertex", "varying"):
-            raw = color.ComputeFlattened(time)
-            if raw is not None and len(raw) == len(points):
-                colors = np.asarray(raw, np.float64)
-        color_values.append(colors)
+        normal_values.append(_usd_normals(mesh, api, points, counts, indices, world, time))
+        color_values.append(_usd_vertex_colors(mesh, points, time))
         vertices_list.append(points)
         counts_list.append(counts)
         corners_list.append(indices + offset)
@@ -482,6 +447,71 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
         parts=tuple(parts),
     )
     return None, None, up_axis, meters, asset
+
+
+def _usd_mesh_arrays(path: Path, prim, mesh, time) -> tuple[np.ndarray, ...] | None:
+    """A mesh prim's world points (V,3), counts (F,), indices (C,) and Gf world matrix (4,4), or None if empty."""
+    from pxr import UsdGeom
+
+    points = mesh.GetPointsAttr().Get(time)
+    counts = mesh.GetFaceVertexCountsAttr().Get(time)
+    indices = mesh.GetFaceVertexIndicesAttr().Get(time)
+    if not points or not counts or not indices:
+        return None
+    points = np.asarray(points, dtype=np.float64)
+    counts = np.asarray(counts, dtype=np.int64)
+    indices = np.asarray(indices, dtype=np.int64)
+    if counts.sum() != len(indices) or (counts < 3).any():
+        raise InputError(f"{path}: {prim.GetPath()}: faceVertexCounts do not match faceVertexIndices")
+    if indices.min() < 0 or indices.max() >= len(points):
+        raise InputError(f"{path}: {prim.GetPath()}: a face vertex index is outside 0..{len(points) - 1}")
+    world = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time), dtype=np.float64)
+    points = points @ world[:3, :3] + world[3, :3]  # Gf matrices act on row vectors
+    return points, counts, indices, world
+
+
+def _usd_uv_values(api, indices: np.ndarray, counts: np.ndarray, time) -> list[tuple[str, np.ndarray]]:
+    """(name, values per corner (C,2)) of each UV primvar (texCoord2f or float2) of a prim, in prim order."""
+    from pxr import Sdf
+
+    found = []
+    for primvar in api.GetPrimvars():
+        if primvar.GetTypeName() not in (Sdf.ValueTypeNames.TexCoord2fArray, Sdf.ValueTypeNames.Float2Array):
+            continue
+        values = _usd_corner_values(primvar, indices, counts, time)
+        if values is not None:
+            found.append((primvar.GetPrimvarName(), values))
+    return found
+
+
+def _usd_normals(mesh, api, points, counts, indices, world, time) -> np.ndarray | None:
+    """A mesh prim's unit world normals per corner (C,3), from the normals primvar or attribute, or None."""
+    normals = None
+    normals_primvar = api.GetPrimvar("normals")
+    if normals_primvar and normals_primvar.HasAuthoredValue():
+        normals = _usd_corner_values(normals_primvar, indices, counts, time)
+    elif mesh.GetNormalsAttr().HasAuthoredValue():
+        raw = np.asarray(mesh.GetNormalsAttr().Get(time), np.float64)
+        interp = mesh.GetNormalsInterpolation()
+        normals = (
+            raw[indices]
+            if interp in ("vertex", "varying") and len(raw) == len(points)
+            else (raw if interp == "faceVarying" and len(raw) == len(indices) else None)
+        )
+    if normals is not None:
+        normals = normals @ np.linalg.inv(world[:3, :3])  # row vectors: n' = n M^-T
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
+    return normals
+
+
+def _usd_vertex_colors(mesh, points: np.ndarray, time) -> np.ndarray | None:
+    """A mesh prim's displayColor per vertex (V,3) where authored per vertex, else None."""
+    color = mesh.GetDisplayColorPrimvar()
+    if color and color.HasAuthoredValue() and color.GetInterpolation() in ("vertex", "varying"):
+        raw = color.ComputeFlattened(time)
+        if raw is not None and len(raw) == len(points):
+            return np.asarray(raw, np.float64)
+    return None
 
 
 def _usd_corner_values(primvar, indices: np.ndarray, counts: np.ndarray, time) -> np.ndarray | None:
@@ -716,12 +746,29 @@ def _obj_index(token: bytes, count: int) -> int:
     return index - 1 if index > 0 else count + index
 
 
-def _read_obj_asset(path: Path) -> dict:
-    """Read an OBJ with its groups, ``vt``/``vn`` per corner, vertex colours and MTL materials.
+@dataclasses.dataclass
+class _ObjTables:
+    """An OBJ's lines as read: per-vertex, per-corner (index or -1) and per-polygon lists, names in first-use order."""
 
-    Raises:
-        _Unexpected: On any line the plain reader should judge (it names the problem).
-    """
+    positions: list  # per vertex [x, y, z]
+    colors: list  # per vertex [r, g, b] or None
+    uvs: list  # per vt [u, v]
+    normals: list  # per vn [x, y, z]
+    counts: list  # per polygon: its corner count
+    corner_v: list  # per corner: vertex index
+    corner_t: list  # per corner: vt index or -1
+    corner_n: list  # per corner: vn index or -1
+    polygon_group: list  # per polygon: group index
+    polygon_material: list  # per polygon: material index or -1
+    group_ids: dict[str, int]
+    material_ids: dict[str, int]
+    libraries: list[str]  # mtllib file names
+    has_t: bool  # any corner has a vt
+    has_n: bool  # any corner has a vn
+
+
+def _read_obj_tables(path: Path) -> _ObjTables:
+    """The OBJ's lines as lists (no arrays built yet); raises ``_Unexpected`` on a line it cannot read."""
     data = path.read_bytes()
     positions, colors, uvs, normals = [], [], [], []
     counts, corner_v, corner_t, corner_n, polygon_group, polygon_material = [], [], [], [], [], []
@@ -784,29 +831,44 @@ def _read_obj_asset(path: Path) -> dict:
             current_material = material_ids.setdefault(rest.decode("utf-8", "replace"), len(material_ids))
         elif head == b"mtllib":
             libraries.append(rest.decode("utf-8", "replace"))
-    if not counts or not positions:
+    return _ObjTables(
+        positions=positions,
+        colors=colors,
+        uvs=uvs,
+        normals=normals,
+        counts=counts,
+        corner_v=corner_v,
+        corner_t=corner_t,
+        corner_n=corner_n,
+        polygon_group=polygon_group,
+        polygon_material=polygon_material,
+        group_ids=group_ids,
+        material_ids=material_ids,
+        libraries=libraries,
+        has_t=has_t,
+        has_n=has_n,
+    )
+
+
+def _read_obj_asset(path: Path) -> dict:
+    """Read an OBJ with its groups, ``vt``/``vn`` per corner, vertex colours and MTL materials.
+
+    Raises:
+        _Unexpected: On any line the plain reader should judge (it names the problem).
+    """
+    t = _read_obj_tables(path)
+    if not t.counts or not t.positions:
         raise _Unexpected
-    vertices = np.asarray(positions, np.float64)
+    vertices = np.asarray(t.positions, np.float64)
     if not np.isfinite(vertices).all():
         raise _Unexpected
-    counts_a = np.asarray(counts, np.int64)
-    corner_v_a = np.asarray(corner_v, np.int64)
-    polygon_group_a = np.asarray(polygon_group, np.int64)
-    names = list(group_ids)
-    parts = tuple(MeshPart(names[g], np.flatnonzero(polygon_group_a == g)) for g in range(len(names)))
-
-    def face_varying(table, corner_ids, width):
-        values = np.asarray(table, np.float64).reshape(-1, width)
-        ids = np.asarray(corner_ids, np.int64)
-        if (ids < 0).any():  # corners without a value get an added zero row
-            values = np.vstack([values, np.zeros((1, width))])
-            ids = np.where(ids < 0, len(values) - 1, ids)
-        return Primvar(values, "faceVarying", ids)
-
-    uv_sets = {"st": face_varying(uvs, corner_t, 2)} if has_t else {}
+    polygon_group = np.asarray(t.polygon_group, np.int64)
+    names = list(t.group_ids)
+    parts = tuple(MeshPart(names[g], np.flatnonzero(polygon_group == g)) for g in range(len(names)))
+    uv_sets = {"st": _obj_face_varying(t.uvs, t.corner_t, 2)} if t.has_t else {}
     normal_pv = None
-    if has_n:
-        normal_pv = face_varying(normals, corner_n, 3)
+    if t.has_n:
+        normal_pv = _obj_face_varying(t.normals, t.corner_n, 3)
         lengths = np.linalg.norm(normal_pv.values, axis=1, keepdims=True)
         normal_pv = Primvar(
             np.where(lengths > 1e-20, normal_pv.values / np.maximum(lengths, 1e-20), 0.0),
@@ -814,20 +876,30 @@ def _read_obj_asset(path: Path) -> dict:
             normal_pv.indices,
         )
     color_sets = {}
-    if colors and all(c is not None for c in colors):
-        color_sets["displayColor"] = Primvar(np.asarray(colors, np.float64), "vertex")
-    materials = _read_mtl(path, libraries, list(material_ids))
+    if t.colors and all(c is not None for c in t.colors):
+        color_sets["displayColor"] = Primvar(np.asarray(t.colors, np.float64), "vertex")
+    materials = _read_mtl(path, t.libraries, list(t.material_ids))
     return dict(
         vertices=vertices,
-        polygon_counts=counts_a,
-        polygon_indices=corner_v_a,
+        polygon_counts=np.asarray(t.counts, np.int64),
+        polygon_indices=np.asarray(t.corner_v, np.int64),
         uv_sets=uv_sets,
         normals=normal_pv,
         color_sets=color_sets,
         materials=materials,
-        polygon_materials=np.asarray(polygon_material, np.int64) if material_ids else None,
+        polygon_materials=np.asarray(t.polygon_material, np.int64) if t.material_ids else None,
         parts=parts,
     )
+
+
+def _obj_face_varying(table: list, corner_ids: list, width: int) -> Primvar:
+    """A faceVarying primvar from per-element rows (N, width) and per-corner ids (C,), -1 meaning none."""
+    values = np.asarray(table, np.float64).reshape(-1, width)
+    ids = np.asarray(corner_ids, np.int64)
+    if (ids < 0).any():  # corners without a value get an added zero row
+        values = np.vstack([values, np.zeros((1, width))])
+        ids = np.where(ids < 0, len(values) - 1, ids)
+    return Primvar(values, "faceVarying", ids)
 
 
 def _read_mtl(path: Path, libraries: list[str], names: list[str]) -> tuple[Material, ...]:
@@ -1004,20 +1076,8 @@ def _read_gltf_asset(path: Path) -> dict:
     if not gltf.meshes:
         raise _Unexpected
     buffers = _gltf_buffers(gltf, blob, path)
-    scene = gltf.scenes[gltf.scene or 0] if gltf.scenes else None
     nodes = gltf.nodes or []
-    roots = scene.nodes if scene is not None else None
-    placed: list[tuple[int, np.ndarray]] = []
-    stack = [(int(r), np.eye(4), 0) for r in reversed(roots or list(range(len(nodes))))]
-    while stack:
-        node_id, parent, depth = stack.pop()
-        if depth > 256:
-            raise _Unexpected
-        node = nodes[node_id]
-        world = parent @ _gltf_node_matrix(node)
-        if node.mesh is not None:
-            placed.append((node_id, world))
-        stack.extend((int(c), world, depth + 1) for c in reversed(node.children or []))
+    placed = _gltf_placed_meshes(gltf)
     if not placed:
         raise _Unexpected
     pieces = []  # per primitive: positions, normals|None, {set: uv}, {set: color}, triangles, material, part id
@@ -1028,42 +1088,9 @@ def _read_gltf_asset(path: Path) -> dict:
         part_list.append((node.name or mesh.name or f"mesh{node.mesh}", node.skin is not None))
         normal_matrix = np.linalg.inv(world[:3, :3]).T
         for primitive in mesh.primitives:
-            if primitive.mode not in (None, 4):
-                continue  # points and lines carry no surface
-            attributes = primitive.attributes
-            if attributes.POSITION is None:
-                continue
-            positions = _gltf_accessor(gltf, buffers, attributes.POSITION)
-            count = len(positions)
-            if primitive.indices is not None:
-                indices = _gltf_accessor(gltf, buffers, primitive.indices).astype(np.int64).reshape(-1)
-            else:
-                indices = np.arange(count, dtype=np.int64)
-            indices = indices[: len(indices) // 3 * 3]
-            if len(indices) and (indices.min() < 0 or indices.max() >= count):
-                raise _Unexpected
-            positions = positions @ world[:3, :3].T + world[:3, 3]
-            normals = None
-            if attributes.NORMAL is not None:
-                normals = _gltf_accessor(gltf, buffers, attributes.NORMAL) @ normal_matrix.T
-                normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
-            uvs, colors = {}, {}
-            for n in range(8):
-                uv = getattr(attributes, f"TEXCOORD_{n}")
-                if uv is not None:
-                    values = _gltf_accessor(gltf, buffers, uv)
-                    uvs["st" if n == 0 else f"st{n}"] = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)
-                color = getattr(attributes, f"COLOR_{n}")
-                if color is not None:
-                    values = _gltf_accessor(gltf, buffers, color)
-                    if values.shape[1] == 3:
-                        values = np.hstack([values, np.ones((count, 1))])
-                    colors["displayColor" if n == 0 else f"color{n}"] = values
-            if np.linalg.det(world[:3, :3]) < 0:
-                indices = indices.reshape(-1, 3)[:, ::-1].reshape(-1)  # a mirroring node flips the winding
-            pieces.append(
-                (positions, normals, uvs, colors, indices.reshape(-1, 3), primitive.material, len(part_list) - 1)
-            )
+            piece = _gltf_primitive_piece(gltf, buffers, primitive, world, normal_matrix)
+            if piece is not None:
+                pieces.append((*piece, len(part_list) - 1))
     if not pieces:
         raise _Unexpected
     offsets = np.cumsum([0] + [len(p[0]) for p in pieces])
@@ -1101,6 +1128,67 @@ def _read_gltf_asset(path: Path) -> dict:
         polygon_materials=polygon_material.astype(np.int64),
         parts=parts,
     )
+
+
+def _gltf_placed_meshes(gltf) -> list[tuple[int, np.ndarray]]:
+    """(node id, world matrix (4,4)) of every mesh node of the scene, depth first; ``_Unexpected`` past depth 256."""
+    scene = gltf.scenes[gltf.scene or 0] if gltf.scenes else None
+    nodes = gltf.nodes or []
+    roots = scene.nodes if scene is not None else None
+    placed: list[tuple[int, np.ndarray]] = []
+    stack = [(int(r), np.eye(4), 0) for r in reversed(roots or list(range(len(nodes))))]
+    while stack:
+        node_id, parent, depth = stack.pop()
+        if depth > 256:
+            raise _Unexpected
+        node = nodes[node_id]
+        world = parent @ _gltf_node_matrix(node)
+        if node.mesh is not None:
+            placed.append((node_id, world))
+        stack.extend((int(c), world, depth + 1) for c in reversed(node.children or []))
+    return placed
+
+
+def _gltf_primitive_piece(gltf, buffers: list[bytes], primitive, world: np.ndarray, normal_matrix: np.ndarray):
+    """One triangle primitive in world space; None for points, lines or a primitive without POSITION.
+
+    Returns:
+        (positions (V,3), normals (V,3) | None, {set: uv (V,2)}, {set: rgba (V,4)}, triangles (T,3), material | None).
+    """
+    if primitive.mode not in (None, 4):
+        return None  # points and lines carry no surface
+    attributes = primitive.attributes
+    if attributes.POSITION is None:
+        return None
+    positions = _gltf_accessor(gltf, buffers, attributes.POSITION)
+    count = len(positions)
+    if primitive.indices is not None:
+        indices = _gltf_accessor(gltf, buffers, primitive.indices).astype(np.int64).reshape(-1)
+    else:
+        indices = np.arange(count, dtype=np.int64)
+    indices = indices[: len(indices) // 3 * 3]
+    if len(indices) and (indices.min() < 0 or indices.max() >= count):
+        raise _Unexpected
+    positions = positions @ world[:3, :3].T + world[:3, 3]
+    normals = None
+    if attributes.NORMAL is not None:
+        normals = _gltf_accessor(gltf, buffers, attributes.NORMAL) @ normal_matrix.T
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
+    uvs, colors = {}, {}
+    for n in range(8):
+        uv = getattr(attributes, f"TEXCOORD_{n}")
+        if uv is not None:
+            values = _gltf_accessor(gltf, buffers, uv)
+            uvs["st" if n == 0 else f"st{n}"] = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)
+        color = getattr(attributes, f"COLOR_{n}")
+        if color is not None:
+            values = _gltf_accessor(gltf, buffers, color)
+            if values.shape[1] == 3:
+                values = np.hstack([values, np.ones((count, 1))])
+            colors["displayColor" if n == 0 else f"color{n}"] = values
+    if np.linalg.det(world[:3, :3]) < 0:
+        indices = indices.reshape(-1, 3)[:, ::-1].reshape(-1)  # a mirroring node flips the winding
+    return positions, normals, uvs, colors, indices.reshape(-1, 3), primitive.material
 
 
 def _gltf_materials(gltf, path: Path, buffers: list[bytes]) -> tuple[Material, ...]:
