@@ -135,8 +135,6 @@ def _forward(rig) -> np.ndarray:
     return direction / np.linalg.norm(direction)
 
 
-
-
 @pytest.mark.parametrize("character", ["quaternius", "cesiumman", "makehuman"])
 @pytest.mark.parametrize("motion", ["walk1", "tpose"])
 def test_z_up_bvh_animates_standing(shared_data, character, motion):
