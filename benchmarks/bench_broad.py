@@ -23,7 +23,7 @@ runs). No case is rejected: a case whose overlapping volume exceeds
 geometric skeleton is extracted once (:func:`rigwarp.pipeline.extract_skeleton`, default 0.65%), then
 fitted with every limb picker x skeleton x placement:
 
-* pickers: ``auto`` (``fit(limbs="auto")``, the user's path; a stop is "not rigged"), ``tips`` (the
+* pickers: ``auto`` (rig's labelled extraction, :func:`rigwarp.pipeline.extract_labelled`, then ``fit``; the user's path; a stop is "not rigged"), ``tips`` (the
   true tips - top of the head, longest fingertip, toe tip - passed as point picks, as a user clicking
   them) and ``ends`` (ORACLE: the true end node of each limb by id, which no user knows);
 * skeletons: ``own`` (the character's joints, :func:`groundtruth.posing.character_logic_skeleton`),
@@ -538,8 +538,12 @@ def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, m
         f"- point picks at the true tips rig {sum(r.rigged for r in tips)}/{len(tips)}",
         f"- major joints outside the body {sum(r.major_outside for r in rigged)}, all joints outside "
         f"{sum(r.joints_outside for r in rigged)} (summed over rigged cases)",
+        f"- time per case (extraction at 0.65% + finer grids where unsure + fit): mean "
+        f"{1000 * np.mean([r.extract_seconds + r.label_seconds + r.fit_seconds for r in head]):.0f} ms, of which "
+        f"finer grids and labelling {1000 * np.mean([r.label_seconds for r in head]):.0f} ms",
         "",
-        'Pickers: `auto` = `fit(limbs="auto")`, a stop counts as not rigged; `tips` = the true tips (top of '
+        "Pickers: `auto` = rig's own labelling (`rigwarp.pipeline.extract_labelled`: finer grids where the "
+        "labels are unsure, then `fit`), a stop counts as not rigged; `tips` = the true tips (top of "
         "the head, longest fingertip, toe tip) as point picks; `ends (ORACLE)` = the true end node of each "
         "limb by id, which no user has. Rates are over all cases of a row; errors over the rigged ones, in % "
         "of the standing height, pooled over the major joints. A joint is outside when its voxel and the 26 "
