@@ -23,9 +23,10 @@ runs). No case is rejected: a case whose overlapping volume exceeds
 geometric skeleton is extracted once (:func:`rigwarp.pipeline.extract_skeleton`, default 0.65%), then
 fitted with every limb picker x skeleton x placement:
 
-* pickers: ``auto`` (rig's labelled extraction, :func:`rigwarp.pipeline.extract_labelled`, then ``fit``; the user's path; a stop is "not rigged"), ``tips`` (the
-  true tips - top of the head, longest fingertip, toe tip - passed as point picks, as a user clicking
-  them) and ``ends`` (ORACLE: the true end node of each limb by id, which no user knows);
+* pickers: ``auto`` (rig's labelled extraction, :func:`rigwarp.pipeline.extract_labelled`, then
+  ``fit``: the user's path; a stop is "not rigged"), ``tips`` (the true tips - top of the head,
+  longest fingertip, toe tip - passed as point picks, as a user clicking them) and ``ends``
+  (ORACLE: the true end node of each limb by id, which no user knows);
 * skeletons: ``own`` (the character's joints, :func:`groundtruth.posing.character_logic_skeleton`),
   ``cmu`` (``bvh/cmu/01_01.bvh``), ``mocapbank`` (``bvh/misc/test_mocapbank.bvh``);
 * placements: every ``joint_placement`` that :func:`rigwarp.fit.fit` accepts (read from its code).
