@@ -655,6 +655,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (one character per task)")
     parser.add_argument("--cache", default=None, help="folder keeping posed meshes and extractions between runs")
     parser.add_argument("--no-write", action="store_true", help="print only; leave BENCHMARKS.md and the CSV alone")
+    parser.add_argument(
+        "--section", default="broad", help="BENCHMARKS.md section to write (a subset run: a section of its own)"
+    )
     parser.add_argument("--pickers", nargs="+", default=list(PICKERS), choices=PICKERS)
     parser.add_argument("--skeletons", nargs="+", default=list(SKELETONS), choices=list(SKELETONS))
     parser.add_argument("--placements", nargs="+", default=None, help="default: every one fit accepts")
@@ -688,8 +691,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         from benchmarks.report import machine_description, update_section
 
         text = _markdown(rows, args.seed, case_count, seconds, machine_description(), args.quick)
-        update_section("broad", text)
-        write_csv(rows)
+        update_section(args.section, text)
+        write_csv(rows, RESULTS_CSV if args.section == "broad" else RESULTS_CSV.with_name(f"{args.section}_cases.csv"))
         print(text)
     print(f"total {seconds:.0f} s")
     return 0

@@ -282,11 +282,11 @@ def _chain_end(
 
 
 def _head_tail(joint: int, parents: np.ndarray, children: list[list[int]], world: np.ndarray) -> int:
-    """Where a head without an end site ends: a child at the head bone's tail, else the head joint.
+    """Where a head without an end site ends: a joint below it at the head bone's tail, else the head joint.
 
     Some exporters hang the face from joints placed where the head bone ends, at the crown (MHX's
-    ``__Jaw`` / ``__Eye_L``, MakeHuman's ``special06``): such a child, at least as far above the head
-    joint along the neck -> head direction as the head is above the neck and within half that
+    ``__Jaw`` / ``__Eye_L``, MakeHuman's ``special06``, a ``head_leaf`` end): such a joint, at least as far
+    above the head joint along the neck -> head direction as the head is above the neck and within half that
     height of the line, is the chain's end, so that the face below it is carried inside the head.
     Without one the chain ends at the head joint (the face's leaves never end it).
     """
@@ -299,7 +299,12 @@ def _head_tail(joint: int, parents: np.ndarray, children: list[list[int]], world
         return joint
     up /= neck
     best, best_height = joint, 0.0
-    for child in children[joint]:
+    below, stack = [], list(children[joint])
+    while stack:  # every joint below the head: a crown joint may hang off a head helper (head_leaf)
+        k = stack.pop()
+        below.append(k)
+        stack.extend(children[k])
+    for child in sorted(below):
         offset = world[child] - world[joint]
         height = float(offset @ up)
         aside = float(np.linalg.norm(offset - height * up))
