@@ -298,19 +298,21 @@ def _head_tail(joint: int, parents: np.ndarray, children: list[list[int]], world
     if neck <= 0:
         return joint
     up /= neck
-    best, best_height = joint, 0.0
-    below, stack = [], list(children[joint])
-    while stack:  # every joint below the head: a crown joint may hang off a head helper (head_leaf)
-        k = stack.pop()
-        below.append(k)
-        stack.extend(children[k])
-    for child in sorted(below):
-        offset = world[child] - world[joint]
-        height = float(offset @ up)
-        aside = float(np.linalg.norm(offset - height * up))
-        if height >= neck and aside <= 0.5 * height and height > best_height:
-            best, best_height = child, height
-    return best
+    level = list(children[joint])
+    while level:  # the nearest generation holding a crown joint (it may hang off a head helper, head_leaf)
+        best, best_height = joint, 0.0
+        for child in sorted(level):
+            offset = world[child] - world[joint]
+            height = float(offset @ up)
+            aside = float(np.linalg.norm(offset - height * up))
+            if height >= neck and aside <= 0.5 * height and height > best_height:
+                best, best_height = child, height
+        if best != joint:
+            return best
+        # Down only through links with one child (head -> head_leaf -> its end), not through a joint
+        # that branches (a neck named as the head has the head with its face below it).
+        level = [children[k][0] for k in level if len(children[k]) == 1]
+    return joint
 
 
 def _resolve_override(logic: LogicSkeleton, tag: str, name: str) -> int:

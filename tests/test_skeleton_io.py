@@ -518,7 +518,7 @@ def test_random_hierarchies_round_trip(tmp_path, skeleton):
 
 
 def _gltf_character(shared_data, name):
-    characters = pytest.importorskip("benchmarks.characters")
+    characters = pytest.importorskip("groundtruth.characters")
     path = (
         shared_data
         / "characters"
