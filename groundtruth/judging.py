@@ -91,7 +91,7 @@ def outside_solid(solid: VoxelGrid, points: np.ndarray) -> np.ndarray:
 
     occupied = np.asarray(solid.occupancy) > 0
     near = binary_dilation(occupied, structure=np.ones((3, 3, 3), dtype=bool))
-    ijk = np.floor((np.asarray(points, dtype=np.float64) - solid.origin) / solid.voxel_size).astype(np.int64)
+    ijk = np.floor((np.asarray(points, dtype=np.float64) - solid.origin) / solid.voxel_length).astype(np.int64)
     on_grid = ((ijk >= 0) & (ijk < np.array(occupied.shape))).all(axis=1)
     out = np.ones(len(ijk), dtype=bool)
     i, j, k = ijk[on_grid].T

@@ -456,7 +456,7 @@ def signed_volume(mesh: Mesh) -> float:
 
 def _raw_overlap(mesh: Mesh, geometric: GeometricSkeleton) -> float:
     volume = signed_volume(mesh)
-    union = geometric.solid.voxel_count * geometric.voxel_size**3
+    union = geometric.solid.voxel_count * geometric.voxel_length**3
     return (volume - union) / volume
 
 
