@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import inspect
 import os
 import pickle
 import re
@@ -92,16 +91,10 @@ _CACHE_VERSION = 1
 
 
 def placements() -> tuple[str, ...]:
-    """Every ``joint_placement`` that :func:`rigwarp.fit.fit` accepts, read from its validity check."""
-    import importlib
+    """Every ``joint_placement`` that :func:`rigwarp.fit.fit` accepts (:data:`rigwarp.fit.JOINT_PLACEMENTS`)."""
+    from rigwarp.fit import JOINT_PLACEMENTS
 
-    source = inspect.getsource(importlib.import_module("rigwarp.fit").fit)
-    match = re.search(r"joint_placement not in \(([^)]*)\)", source)
-    if match:
-        found = tuple(re.findall(r"[\"']([a-z_]+)[\"']", match.group(1)))
-        if found:
-            return found
-    return ("refined", "arclength")  # the check changed shape: fall back to the two known today
+    return tuple(JOINT_PLACEMENTS)
 
 
 @dataclass
@@ -363,6 +356,7 @@ def evaluate(
                                 labelled_start = time.perf_counter()
                                 labelled = _labelled(item, logic, limb_joints)
                                 labelled_seconds = time.perf_counter() - labelled_start
+                            row.label_seconds = labelled_seconds
                             if isinstance(labelled, Exception):
                                 raise labelled
                             fitted_geometric = labelled.geometric
@@ -370,7 +364,6 @@ def evaluate(
                                 fitted_parts = end_body_parts(character, case.mesh, fitted_geometric)
                             limbs = labelled.limb_nodes
                             row.voxel_length = float(fitted_geometric.voxel_length)
-                            row.label_seconds = labelled_seconds
                         rig = fit(
                             logic, fitted_geometric, limbs=limbs, limb_joints=limb_joints, joint_placement=placement
                         )
@@ -539,9 +532,9 @@ def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, m
         f"- point picks at the true tips rig {sum(r.rigged for r in tips)}/{len(tips)}",
         f"- major joints outside the body {sum(r.major_outside for r in rigged)}, all joints outside "
         f"{sum(r.joints_outside for r in rigged)} (summed over rigged cases)",
-        f"- time per case (extraction at 0.65% + finer grids where unsure + fit): mean "
-        f"{1000 * np.mean([r.extract_seconds + r.label_seconds + r.fit_seconds for r in head]):.0f} ms, of which "
-        f"finer grids and labelling {1000 * np.mean([r.label_seconds for r in head]):.0f} ms",
+        f"- time per case (extraction at 0.65% + labelling, with finer grids where unsure, + fit): mean "
+        f"{1000 * np.mean([r.extract_seconds + r.fit_seconds for r in head]):.0f} ms, of which labelling "
+        f"{1000 * np.mean([r.label_seconds for r in head]):.0f} ms",
         "",
         "Pickers: `auto` = rig's own labelling (`rigwarp.pipeline.extract_labelled`: finer grids where the "
         "labels are unsure, then `fit`), a stop counts as not rigged; `tips` = the true tips (top of "
