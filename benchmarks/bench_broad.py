@@ -3,7 +3,7 @@
 Usage::
 
     python -m benchmarks.bench_broad --seed 1 --quick --no-write        # a few cases, to debug
-    python -m benchmarks.bench_broad --seed 1 --jobs 2 --cache /work/cache-broad   # full set, writes
+    python -m benchmarks.bench_broad --seed 1 --jobs 2 --cache ../cache-broad   # full set, writes
         # BENCHMARKS.md section "broad" and benchmarks/results/broad_cases.csv
     python -m benchmarks.bench_broad --seed 1 --cache DIR --pickers auto --skeletons own \
         --placements refined --characters makehuman witch --no-write     # iterate on auto_limbs.py
@@ -11,7 +11,7 @@ Usage::
 From a script (posing and extraction come from the cache after the first run)::
 
     from benchmarks.bench_broad import load_cases, evaluate, summarize
-    cases = load_cases(1, cache="/work/cache-broad")
+    cases = load_cases(1, cache="../cache-broad")
     rows = evaluate(cases, pickers=("auto",), skeletons=("own",), placements=("refined",))
     print(summarize(rows))
 

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from groundtruth.characters import default_data_dir
 from rigwarp.errors import InputError
 from rigwarp.fit import fit
 from rigwarp.limb_picks import end_listing, resolve_limb_nodes
@@ -224,7 +224,7 @@ def test_end_listing_names_ids_and_positions():
     assert end_listing(geometric, limit=1).endswith(f"{len(geometric.end_nodes) - 1} more")
 
 
-CESIUM_MAN = Path("/work/shared/data/characters/khronos/CesiumMan.glb")
+CESIUM_MAN = default_data_dir() / "characters" / "khronos" / "CesiumMan.glb"
 
 
 @pytest.mark.skipif(not CESIUM_MAN.exists(), reason="shared test data absent")
