@@ -508,6 +508,24 @@ def summarize(rows: Sequence[Row], keys: Sequence[str] = ("picker", "skeleton", 
     return markdown_table([*keys, *_HEADER], body)
 
 
+def _summary_lines(head, rigged, tips, mean: float, p95: float) -> list[str]:
+    """The summary's bullet lines (automatic labels, own skeleton, refined); one line where the run has none."""
+    if not head:
+        return ["- (this run has no automatic-label rows with the own skeleton and `refined`: see the tables)"]
+    return [
+        f"- rigged {len(rigged)}/{len(head)} ({100 * len(rigged) / max(len(head), 1):.1f}%), all five labels "
+        f"right {sum(r.labels_right for r in rigged)}/{len(head)}; wrong labels at confidence >= {CONFIDENT}: "
+        f"{sum(r.wrong_confident for r in head)} (stopped cases included)",
+        f"- major-joint error mean {mean:.2f}% / p95 {p95:.2f}% of the height",
+        f"- point picks at the true tips rig {sum(r.rigged for r in tips)}/{len(tips)}",
+        f"- major joints outside the body {sum(r.major_outside for r in rigged)}, all joints outside "
+        f"{sum(r.joints_outside for r in rigged)} (summed over rigged cases)",
+        f"- time per case (extraction at 0.65% + labelling, with finer grids where unsure, + fit): mean "
+        f"{1000 * np.mean([r.extract_seconds + r.fit_seconds for r in head]):.0f} ms, of which labelling "
+        f"{1000 * np.mean([r.label_seconds for r in head]):.0f} ms",
+    ]
+
+
 def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, machine: str, quick: bool) -> str:
     classes = {c: len({r.case for r in rows if r.pose_class == c}) for c in POSE_CLASSES}
     default = [r for r in rows if r.placement == "refined"] or list(rows)
@@ -525,16 +543,7 @@ def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, m
         "",
         "### Summary (automatic labels, own skeleton, `refined`, 0.65%)",
         "",
-        f"- rigged {len(rigged)}/{len(head)} ({100 * len(rigged) / max(len(head), 1):.1f}%), all five labels "
-        f"right {sum(r.labels_right for r in rigged)}/{len(head)}; wrong labels at confidence >= {CONFIDENT}: "
-        f"{sum(r.wrong_confident for r in head)} (stopped cases included)",
-        f"- major-joint error mean {mean:.2f}% / p95 {p95:.2f}% of the height",
-        f"- point picks at the true tips rig {sum(r.rigged for r in tips)}/{len(tips)}",
-        f"- major joints outside the body {sum(r.major_outside for r in rigged)}, all joints outside "
-        f"{sum(r.joints_outside for r in rigged)} (summed over rigged cases)",
-        f"- time per case (extraction at 0.65% + labelling, with finer grids where unsure, + fit): mean "
-        f"{1000 * np.mean([r.extract_seconds + r.fit_seconds for r in head]):.0f} ms, of which labelling "
-        f"{1000 * np.mean([r.label_seconds for r in head]):.0f} ms",
+        *_summary_lines(head, rigged, tips, mean, p95),
         "",
         "Pickers: `auto` = rig's own labelling (`rigwarp.pipeline.extract_labelled`: finer grids where the "
         "labels are unsure, then `fit`), a stop counts as not rigged; `tips` = the true tips (top of "
