@@ -44,6 +44,9 @@ __all__ = ["LabelledSkeleton", "RigResult", "extract_labelled", "extract_skeleto
 # the model. On the benchmark's posed cases (seeds 1 and 2, own skeleton) trying them in turn and
 # taking the first confident labelling raised the share rigged with all five labels right from 80%
 # to 87% with no more confident wrong labels; 0.3% added nothing over 0.4% and costs twice its time.
+# On the broad benchmark (18 characters, 450 cases, seed 1, own skeleton) it turned 43 stops into 30
+# right rigs and 13 wrong ones and lost no right rig: the finer labelling needs a stricter test of
+# contacts before its confidence can be trusted as much as the first grid's.
 FINER_VOXEL_SHARES = (0.5 / 0.65, 0.4 / 0.65)
 
 
