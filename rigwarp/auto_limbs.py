@@ -546,13 +546,16 @@ class _Search:
         tip = np.array([c.tip_thickness for c in self.cands])
         leg_t = 0.5 * (limb[f1] + limb[f2])
         arm_t = 0.5 * (limb[a1] + limb[a2])
-        terms["leg_arm_thickness"] = (
-            np.maximum(0.0, np.log(_LEG_ARM_THICKNESS * arm_t / leg_t)) / _THICKNESS_SIGMA
-        ) ** 2
         other_tip = np.maximum.reduce([tip[a1], tip[a2], tip[f1], tip[f2]])
-        terms["head_thickness"] = (
-            np.maximum(0.0, np.log(_HEAD_TIP_THICKNESS * other_tip / tip[h])) / _THICKNESS_SIGMA
-        ) ** 2
+        # On coarse voxels an end can have zero thickness: the ratio is then +inf, so the
+        # penalty is too (such a leg or head is as implausible as it gets); numpy need not say so.
+        with np.errstate(divide="ignore"):
+            terms["leg_arm_thickness"] = (
+                np.maximum(0.0, np.log(_LEG_ARM_THICKNESS * arm_t / leg_t)) / _THICKNESS_SIGMA
+            ) ** 2
+            terms["head_thickness"] = (
+                np.maximum(0.0, np.log(_HEAD_TIP_THICKNESS * other_tip / tip[h])) / _THICKNESS_SIGMA
+            ) ** 2
 
         # Candidates left out: the length of their own branch off the five chains.
         k = len(self.cands)

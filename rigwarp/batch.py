@@ -1,50 +1,46 @@
-"""Rigging many meshes in one run: ``rigwarp batch MANIFEST.(csv|json) -j N``.
+"""Rigging many meshes in one run: ``rigwarp batch MANIFEST.(csv|json) -j N [--executor local|dask|ray]``.
 
 A manifest lists one mesh per row. CSV columns (header row required; only ``mesh`` is required)::
 
     mesh,output,skeleton,limbs,voxel_size
-    people/anna.obj,out/anna.usda,,head=12;left_hand=0.4,1.1,0;right_hand=7;left_foot=3;right_foot=5,
+    people/anna.obj,out/anna.usda,,"head=12;left_hand=0.4,1.1,0;right_hand=7;left_foot=3;right_foot=5",
     people/ben.ply,out/ben.glb,motions/walk.bvh,,0.008
 
-``limbs`` is ``tag=ID`` or ``tag=X,Y,Z`` items separated by ``;`` (as ``--limbs`` takes them), or a
-JSON object (``{"head": 12, "left_hand": [0.4, 1.1, 0]}``); left empty, the limbs are proposed by
-:func:`rigwarp.auto_limbs.auto_limbs` (the row fails with its message where it is not confident).
-A JSON manifest is a list of objects with the same keys (``limbs`` may be an object). Relative
-paths are relative to the manifest's folder (outputs to ``output_dir`` where one is given); a
-row without ``output`` writes ``<mesh stem>.usda``; the output's suffix picks the format (USD or
-``.glb`` / ``.gltf``). ``skeleton`` falls back to the batch's default skeleton.
+``limbs`` is ``tag=ID`` or ``tag=X,Y,Z`` items separated by ``;`` (as ``--limbs`` takes them; a
+cell with a point has commas, so it is quoted), or a JSON object (``{"head": 12, "left_hand":
+[0.4, 1.1, 0]}``); left empty, the limbs are proposed by :func:`rigwarp.auto_limbs.auto_limbs`
+(the row fails with its message where it is not confident). A JSON manifest is a list of objects
+with the same keys (``limbs`` may be an object). Relative paths are relative to the manifest's
+folder (outputs to ``output_dir`` where one is given); a row without ``output`` writes
+``<mesh stem>.usda``; the output's suffix picks the format (USD or ``.glb`` / ``.gltf``).
+``skeleton`` falls back to the batch's default skeleton.
 
-Rows run in parallel worker processes (``concurrent.futures.ProcessPoolExecutor``, spawn context:
-no CUDA state is forked); each worker resolves its own Warp device, and with ``device="cuda"`` on a
-machine with several GPUs worker ``k`` takes ``cuda:(k mod gpu_count)``. A row's error (a
-:class:`~rigwarp.errors.RigwarpError`, or anything else, reported as an internal error) fails
-that row only. With ``resume`` rows whose output exists and is newer than their mesh and skeleton
-are skipped; outputs are written atomically, so an interrupted batch leaves no half-written file
-that a resumed run would take as done.
+Where the rows run (``executor``), one task per row:
 
-Running the same batch on a cluster takes no new code: one task per row calling :func:`rig_one`,
-which is a plain top-level function of a picklable :class:`BatchJob` (paths must be visible to
-the workers, e.g. on a shared file system)::
+* ``local``: worker processes of this machine (``concurrent.futures.ProcessPoolExecutor``, spawn
+  context: no CUDA state is forked); with ``device="cuda"`` on a machine with several GPUs worker
+  ``k`` takes ``cuda:(k mod gpu_count)``.
+* ``dask``: a ``dask.distributed`` cluster (``address`` of its scheduler, or a ``LocalCluster`` of
+  ``jobs`` single-threaded worker processes). For GPUs run one worker per GPU (dask-cuda's
+  ``dask-cuda-worker``), each seeing its GPU as Warp's default device.
+* ``ray``: a Ray cluster (``address``, or a local one of ``jobs`` CPUs); with a CUDA device each
+  task asks for one GPU (``num_gpus=1``) and Ray makes that one visible to it.
 
-    from rigwarp.batch import format_summary, is_up_to_date, read_manifest, rig_one
+Paths must be visible to every worker (a shared file system). A row's error (a
+:class:`~rigwarp.errors.RigwarpError`, or anything else, reported as an internal error) fails that
+row only. A row whose worker dies under it (killed, out of memory) runs again, up to ``attempts``
+times in all. Outputs are written to a temporary file and renamed when complete, so a killed
+row leaves no half-written file that a resumed run would take as done; with ``resume``, rows whose
+output exists and is newer than their mesh and skeleton are skipped.
+
+The pieces work on any other scheduler too: :func:`rig_task` is a plain top-level function of a
+picklable :class:`BatchJob`::
+
+    from rigwarp.batch import format_summary, is_up_to_date, read_manifest, rig_task
 
     jobs = [job for job in read_manifest("manifest.csv", skeleton="walk.bvh") if not is_up_to_date(job)]
-
-    # Ray
-    import ray
-    ray.init(address="auto")
-    task = ray.remote(num_gpus=1)(rig_one)          # or num_cpus=1 for CPU workers
-    rows = ray.get([task.remote(job) for job in jobs])
-
-    # Dask
-    from dask.distributed import Client
-    client = Client("scheduler:8786")
-    rows = client.gather(client.map(rig_one, jobs, pure=False))
-
+    rows = [rig_task(job) for job in jobs]  # or submit rig_task(job) to any task queue
     print(format_summary(rows))
-
-(On a GPU cluster give each task one GPU; ``rig_one(job)`` uses Warp's default device, which is
-the GPU the scheduler made visible to it.)
 """
 
 from __future__ import annotations
@@ -66,6 +62,7 @@ from .limb_args import parse_limbs_cell
 from .usdskel import USD_SUFFIXES
 
 __all__ = [
+    "EXECUTORS",
     "MANIFEST_COLUMNS",
     "BatchJob",
     "BatchRow",
@@ -73,6 +70,7 @@ __all__ = [
     "is_up_to_date",
     "read_manifest",
     "rig_one",
+    "rig_task",
     "run_batch",
 ]
 
@@ -265,6 +263,11 @@ def is_up_to_date(job: BatchJob) -> bool:
 def rig_one(job: BatchJob, *, device: str | None = None) -> BatchRow:
     """Rig one manifest row and write its output; never raises for a row's own problems.
 
+    The output is written to a hidden temporary file beside it and renamed onto it when complete
+    (:func:`rigwarp.writing.replace_atomically`), so a worker killed mid-row leaves the old output
+    or none, never half a file; such a killed row's leftover temporary files are removed when the
+    row runs again.
+
     Args:
         job: The row.
         device: Warp device overriding ``job.device`` (``None``: the job's, else Warp's default).
@@ -285,11 +288,23 @@ def rig_one(job: BatchJob, *, device: str | None = None) -> BatchRow:
     return BatchRow(job.index, job.mesh, job.output, "ok", time.perf_counter() - start, message, timings)
 
 
-def _rig_and_write(job: BatchJob, device: str | None) -> tuple[str, dict[str, float]]:
-    import warp as wp
+def _remove_leftovers(output: Path) -> None:
+    """Delete temporary files that an earlier, killed attempt at this output left beside it.
 
-    wp.config.quiet = True
-    wp.config.log_level = wp.LOG_WARNING
+    Only this row writes to this output (:func:`read_manifest` refuses two rows with one output),
+    so any ``.NAME.tmp-*`` file beside it is a dead attempt's.
+    """
+    for leftover in output.parent.glob(f".{output.stem}.tmp-*{output.suffix}"):
+        try:
+            leftover.unlink()
+        except OSError:  # gone already, or not ours to delete: it is never read
+            pass
+
+
+def _rig_and_write(job: BatchJob, device: str | None) -> tuple[str, dict[str, float]]:
+    from .console import init_warp
+
+    init_warp()  # a no-op where the process (CLI, worker initializer) has initialised Warp already
     from .mesh_io import load_mesh
     from .pipeline import rig_to_usd
     from .skeleton_io import load_skeleton
@@ -300,35 +315,54 @@ def _rig_and_write(job: BatchJob, device: str | None) -> tuple[str, dict[str, fl
     logic = load_skeleton(job.skeleton)
     voxel = {} if job.voxel_size is None else {"voxel_size": job.voxel_size}
     job.output.parent.mkdir(parents=True, exist_ok=True)
+    _remove_leftovers(job.output)
     # One extraction: rig_to_usd labels missing limbs itself and picks USD or glTF by the suffix.
     limbs = "auto" if job.limbs is None else job.limbs
     result = rig_to_usd(mesh, logic, job.output, limbs=limbs, max_voxels=job.max_voxels, device=device, **voxel)
     timings = dict(result.timings)
     frames = 0 if result.animation is None else result.animation.frame_count
     picks = ", ".join(f"{tag}={node}" for tag, node in result.rig.limb_nodes.items())
-    note = f"{result.rig.joint_count} joints, {frames} frames; limbs {picks}"
+    note = f"{result.rig.joint_count} joints, {frames} frame{'s' if frames != 1 else ''}; limbs {picks}"
     return ("auto " + note) if job.limbs is None else note, timings
+
+
+def rig_task(job: BatchJob, verbose: bool = False) -> BatchRow:
+    """:func:`rig_one` as a cluster task: Warp initialised quietly, each warning printed once.
+
+    A plain top-level function of picklable arguments, so Dask, Ray or any process pool can ship
+    it to a worker. The row uses ``job.device``, else Warp's default device on the worker, which is
+    the GPU the scheduler made visible to it (Ray's ``num_gpus=1``, one dask-cuda worker per GPU).
+    """
+    import warnings
+
+    from .console import init_warp, show_warnings_once
+
+    init_warp(verbose=verbose)
+    with warnings.catch_warnings():
+        show_warnings_once()
+        return rig_one(job)
 
 
 # ---------------------------------------------------------------------------------------------- the batch
 
+EXECUTORS = ("local", "dask", "ray")
+"""Where :func:`run_batch` runs the rows: this machine's processes, a Dask cluster or a Ray cluster."""
+
 _worker_device: str | None = None
 
 
-def _init_worker(counter, device: str | None) -> None:
-    """Give each worker process its slot and its device (``cuda`` spread over the GPUs)."""
+def _init_worker(counter, device: str | None, verbose: bool) -> None:
+    """Give each local worker process its slot and its device (``cuda`` spread over the GPUs)."""
     global _worker_device
     with counter.get_lock():
         slot = counter.value
         counter.value += 1
-    import warnings
-
     import warp as wp
 
-    wp.config.quiet = True
-    wp.config.log_level = wp.LOG_WARNING  # no banner or per-module load lines from the workers
-    warnings.showwarning = lambda message, *rest: print(f"warning: {message}", flush=True)
-    wp.init()
+    from .console import init_warp, show_warnings_once
+
+    init_warp(verbose=verbose)  # no banner or driver note from every worker
+    show_warnings_once()  # the process is the batch's alone: its warnings once each, on stderr
     if device == "cuda" and wp.get_cuda_device_count() > 1:
         device = f"cuda:{slot % wp.get_cuda_device_count()}"
     _worker_device = device
@@ -336,6 +370,140 @@ def _init_worker(counter, device: str | None) -> None:
 
 def _rig_in_worker(job: BatchJob) -> BatchRow:
     return rig_one(job, device=_worker_device if job.device in (None, "cuda") else job.device)
+
+
+def _died(job: BatchJob, attempts: int, detail: str) -> BatchRow:
+    tries = f"{attempts} time{'s' if attempts != 1 else ''}"
+    text = f"the worker died while rigging this row, {tries} ({detail}); its output was not written"
+    return BatchRow(job.index, job.mesh, job.output, "failed", 0.0, text)
+
+
+def _run_local(pending: list[BatchJob], finish, *, jobs: int, device: str | None, attempts: int, verbose: bool):
+    """Rows in ``jobs`` spawned processes; rows lost to a dead worker run again in a fresh pool."""
+    if jobs == 1 or len(pending) <= 1:
+        for job in pending:
+            finish(rig_one(job))
+        return
+    context = multiprocessing.get_context("spawn")  # no CUDA state is forked
+    tries = dict.fromkeys((job.index for job in pending), 0)
+    todo = pending
+    while todo:
+        lost = []
+        counter = context.Value("i", 0)
+        with ProcessPoolExecutor(
+            max_workers=min(jobs, len(todo)),
+            mp_context=context,
+            initializer=_init_worker,
+            initargs=(counter, device, verbose),
+        ) as pool:
+            futures = {pool.submit(_rig_in_worker, replace(job, device=device)): job for job in todo}
+            for future in as_completed(futures):
+                job = futures[future]
+                try:
+                    finish(future.result())
+                except BrokenProcessPool as exc:
+                    # One dead worker breaks the whole pool: every unfinished row comes back here,
+                    # the culprit among them; each is tried again, up to `attempts` times.
+                    tries[job.index] += 1
+                    if tries[job.index] >= attempts:
+                        finish(_died(job, tries[job.index], str(exc) or "process pool broken"))
+                    else:
+                        lost.append(job)
+        todo = sorted(lost, key=lambda job: job.index)
+
+
+def _run_dask(pending: list[BatchJob], finish, *, jobs: int, address: str | None, attempts: int, verbose: bool):
+    """One Dask task per row; the scheduler reruns a row whose worker died, up to ``attempts`` times."""
+    try:
+        import dask
+        from dask.distributed import Client, LocalCluster
+        from dask.distributed import as_completed as dask_completed
+        from distributed.scheduler import KilledWorker
+    except ImportError:
+        raise InputError("--executor dask needs dask.distributed: pip install 'rigwarp[dask]'") from None
+    cluster = None
+    # A task is retried on another worker while its workers keep dying, up to allowed-failures
+    # times; this setting reaches a scheduler started here (a remote one keeps its own).
+    with dask.config.set({"distributed.scheduler.allowed-failures": attempts - 1}):
+        try:
+            if address is None:
+                cluster = LocalCluster(
+                    n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
+                )
+                client = Client(cluster)
+            else:
+                client = Client(address, timeout=30)
+        except OSError as exc:
+            raise InputError(f"--address {address}: cannot reach the Dask scheduler ({exc})") from None
+    try:
+        # threads_per_worker=1 above, and one row at a time per worker here too: the stages keep
+        # their own caches and Warp's CPU kernels run on the calling thread.
+        futures = {client.submit(rig_task, job, verbose, pure=False, key=_task_key(job)): job for job in pending}
+        for future in dask_completed(futures):
+            job = futures[future]
+            try:
+                finish(future.result())
+            except KilledWorker as exc:
+                finish(_died(job, attempts, f"Dask: {exc}"))
+            except Exception as exc:  # lost connection, a cancelled task: the row's own fault or not, say so
+                finish(_failed_remotely(job, exc))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _run_ray(
+    pending: list[BatchJob],
+    finish,
+    *,
+    jobs: int,
+    address: str | None,
+    device: str | None,
+    attempts: int,
+    verbose: bool,
+):
+    """One Ray task per row (one GPU each with a CUDA device); Ray reruns a row whose worker died."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError("--executor ray needs Ray: pip install 'rigwarp[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        try:
+            if address is None:
+                ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=verbose, configure_logging=False)
+            else:
+                ray.init(address=address, log_to_driver=verbose)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise InputError(f"--address {address}: cannot join the Ray cluster ({exc})") from None
+    try:
+        gpus = 1 if device is not None and device.startswith("cuda") else 0
+        task = ray.remote(num_cpus=1, num_gpus=gpus, max_retries=attempts - 1)(rig_task)
+        refs = {task.remote(job, verbose): job for job in pending}
+        while refs:
+            (ref,), _ = ray.wait(list(refs), num_returns=1)
+            job = refs.pop(ref)
+            try:
+                finish(ray.get(ref))
+            except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError) as exc:
+                finish(_died(job, attempts, f"Ray: {type(exc).__name__}"))
+            except Exception as exc:
+                finish(_failed_remotely(job, exc))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _task_key(job: BatchJob) -> str:
+    # Unique per run (a resumed batch must not be answered from an earlier run's finished task).
+    return f"rigwarp-row-{job.index}-{os.getpid()}-{time.time_ns()}"
+
+
+def _failed_remotely(job: BatchJob, exc: Exception) -> BatchRow:
+    first = str(exc).splitlines()[0] if str(exc) else ""
+    text = f"the cluster could not run this row ({type(exc).__name__}: {first})"
+    return BatchRow(job.index, job.mesh, job.output, "failed", 0.0, text)
 
 
 def run_batch(
@@ -348,28 +516,46 @@ def run_batch(
     resume: bool = True,
     on_row=None,
     max_voxels: int = 512**3,
+    executor: str = "local",
+    address: str | None = None,
+    attempts: int = 3,
+    verbose: bool = False,
 ) -> list[BatchRow]:
     """Rig every row of a manifest, ``jobs`` rows at a time (see the module docstring).
 
     Args:
         manifest_path: ``.csv`` or ``.json`` manifest.
-        jobs: Worker processes; 1 runs the rows one after another in this process.
+        jobs: Workers: processes with ``executor="local"`` (1 runs the rows one after another in
+            this process), or the size of the local cluster started for ``"dask"`` / ``"ray"``
+            where no ``address`` is given.
         skeleton: Default skeleton file for rows without one.
         output_dir: Folder for relative and default outputs (created as needed).
-        device: Warp device for every row; ``"cuda"`` spreads the workers over the GPUs.
+        device: Warp device for every row; ``"cuda"`` spreads local workers over the GPUs and
+            asks Ray for one GPU per task.
         resume: Skip rows whose output exists and is newer than their inputs.
         on_row: Called with each finished :class:`BatchRow` (skipped ones first), for progress.
         max_voxels: Largest grid of every row (see :func:`rigwarp.pipeline.rig_to_usd`).
+        executor: ``"local"``, ``"dask"`` (needs ``dask.distributed``) or ``"ray"`` (needs ``ray``).
+        address: Dask scheduler (``tcp://host:8786``) or Ray cluster (``"auto"``,
+            ``ray://host:10001``) to run on; ``None`` starts a local one of ``jobs`` workers.
+        attempts: Times a row is tried while its worker dies under it (a killed or crashed
+            process, not an error of the row, which fails it at once).
+        verbose: Let the workers print Warp's own start-up output.
 
     Returns:
         One row per manifest row, in manifest order.
 
     Raises:
-        InputError: If ``jobs`` < 1 or the manifest is invalid (see :func:`read_manifest`). A row's
-            own failure is reported in its :class:`BatchRow`, not raised.
+        InputError: If ``jobs`` < 1, the executor is unknown or not installed, the cluster cannot
+            be reached, or the manifest is invalid (see :func:`read_manifest`). A row's own
+            failure is reported in its :class:`BatchRow`, not raised.
     """
     if not is_integer(jobs) or jobs < 1:
         raise InputError(f"-j/--jobs must be a whole number >= 1, got {jobs!r}")
+    if executor not in EXECUTORS:
+        raise InputError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if not is_integer(attempts) or attempts < 1:
+        raise InputError(f"attempts must be a whole number >= 1, got {attempts!r}")
     batch = read_manifest(manifest_path, skeleton=skeleton, output_dir=output_dir, device=device, max_voxels=max_voxels)
     rows: dict[int, BatchRow] = {}
     pending: list[BatchJob] = []
@@ -386,25 +572,12 @@ def run_batch(
         if on_row is not None:
             on_row(row)
 
-    if jobs == 1 or len(pending) <= 1:
-        for job in pending:
-            finish(rig_one(job))
-    else:
-        context = multiprocessing.get_context("spawn")
-        counter = context.Value("i", 0)
-        with ProcessPoolExecutor(
-            max_workers=min(jobs, len(pending)),
-            mp_context=context,
-            initializer=_init_worker,
-            initargs=(counter, device),
-        ) as pool:
-            futures = {pool.submit(_rig_in_worker, replace(job, device=device)): job for job in pending}
-            for future in as_completed(futures):
-                job = futures[future]
-                try:
-                    finish(future.result())
-                except BrokenProcessPool as exc:
-                    finish(BatchRow(job.index, job.mesh, job.output, "failed", 0.0, f"worker process died: {exc}"))
+    if pending and executor == "local":
+        _run_local(pending, finish, jobs=jobs, device=device, attempts=attempts, verbose=verbose)
+    elif pending and executor == "dask":
+        _run_dask(pending, finish, jobs=jobs, address=address, attempts=attempts, verbose=verbose)
+    elif pending:
+        _run_ray(pending, finish, jobs=jobs, address=address, device=device, attempts=attempts, verbose=verbose)
     return [rows[job.index] for job in batch]
 
 

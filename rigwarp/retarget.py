@@ -113,9 +113,22 @@ def retarget_motion(
         translations=translations,
         rotations=np.asarray(rotations, dtype=np.float64),
         scales=np.ones_like(translations),
-        frames_per_second=1.0 / (motion.frame_time * stride),
+        frames_per_second=_file_rate(motion.frame_time) / stride,
         start_frame=0,
     )
+
+
+def _file_rate(frame_time: float) -> float:
+    """Frames per second of a file's frame time, a whole rate where the file rounded one.
+
+    BVH stores ``Frame Time: 0.008333`` for 120 fps, whose inverse is 120.0048; written as
+    USD's timeCodesPerSecond that is a rate no tool plays at. A rate within 5e-4 (relative) of a
+    whole number is taken as that number: six printed decimals err by at most 1.2e-4 at 240 fps,
+    while NTSC's 29.97 / 23.976 (1e-3 off 30 / 24) stay as they are.
+    """
+    rate = 1.0 / frame_time
+    whole = round(rate)
+    return float(whole) if whole > 0 and abs(rate - whole) <= 5e-4 * whole else rate
 
 
 def _leg_scale(rig: Rig) -> float:

@@ -90,13 +90,16 @@ def test_demo_weights_are_normalised(demo_result):
 
 
 def test_cli_demo_writes_the_output(tmp_path, capsys):
-    """Run `rigwarp demo -o` and report the stages, the limbs and the output path."""
+    """Run `rigwarp demo -o`: the stages on stderr (progress), the limbs and the output path on stdout."""
     out = tmp_path / "demo.usda"
     assert main(["demo", "-o", str(out), "--stride", "4"]) == 0
-    printed = capsys.readouterr().out
+    printed = capsys.readouterr()
     assert out.is_file()
-    for word in ("voxelize", "thin", "tree", "fit", "skin", "write", "limbs:", "root:", str(out)):
-        assert word in printed
+    for word in ("voxelize", "thin", "tree", "fit", "skin", "write"):
+        assert f"  {word} " in printed.err
+    assert " ms" not in printed.out  # stage times are progress
+    for word in ("limbs:", "root:", str(out)):
+        assert word in printed.out
 
 
 def test_cli_json_summary(tmp_path, capsys):
@@ -108,10 +111,20 @@ def test_cli_json_summary(tmp_path, capsys):
 
 
 def test_cli_errors_are_one_line_without_traceback(tmp_path, capsys):
-    """Exit with status 2 and a one-line message naming the missing file."""
+    """Exit with status 2 and a one-line message naming the missing file (-q: stderr without progress)."""
     missing = tmp_path / "nope.obj"
     status = main(
-        ["rig", str(missing), "--skeleton", str(DEMO_BVH_PATH), "--limbs", "head=1", "-o", str(tmp_path / "o.usda")]
+        [
+            "-q",
+            "rig",
+            str(missing),
+            "--skeleton",
+            str(DEMO_BVH_PATH),
+            "--limbs",
+            "head=1",
+            "-o",
+            str(tmp_path / "o.usda"),
+        ]
     )
     err = capsys.readouterr().err
     assert status == 2
