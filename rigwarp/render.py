@@ -33,7 +33,7 @@ from .mesh_io import open_usd_stage
 from .types import GeometricSkeleton, JointAnimation, Mesh, Rig
 from .writing import replace_atomically
 
-__all__ = ["VIEWS", "decimate_mesh", "render_preview", "render_usd"]
+__all__ = ["VIEWS", "decimate_mesh", "render_file", "render_gltf", "render_preview", "render_usd"]
 
 VIEWS = ("front", "side", "back", "top")
 """View names :func:`render_preview` accepts."""
@@ -181,7 +181,11 @@ def _end_markers(skeleton: GeometricSkeleton, labels: Mapping[str, int] | None) 
 
 
 def _draw(drawing: _Drawing, path: Path, *, views: Sequence[str], size: tuple[int, int], max_triangles: int) -> Path:
+    return _save_png(_compose(drawing, views=views, size=size, max_triangles=max_triangles), path)
 
+
+def _compose(drawing: _Drawing, *, views: Sequence[str], size: tuple[int, int], max_triangles: int):
+    """The matplotlib Figure of a drawing: one panel per view, on an Agg canvas."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection, PolyCollection
     from matplotlib.figure import Figure
@@ -245,17 +249,24 @@ def _draw(drawing: _Drawing, path: Path, *, views: Sequence[str], size: tuple[in
         for marker in drawing.markers:
             x, y = marker.position @ project
             axes.scatter([x], [y], s=22, c=marker.color, zorder=4, edgecolors="white", linewidths=0.6)
+            # A label reads away from the nearer panel edge, so none runs off the picture: to the
+            # left of a point in the right half, below one in the top fifth (a top view's hands).
+            to_left = x > center[0]
+            below = y > center[1] + 0.6 * half_y
             axes.annotate(
                 marker.text,
                 (x, y),
-                xytext=(4, 3),
+                xytext=(-4 if to_left else 4, -3 if below else 3),
                 textcoords="offset points",
+                ha="right" if to_left else "left",
+                va="top" if below else "bottom",
                 fontsize=font,
                 color=marker.color,
                 zorder=5,
+                annotation_clip=False,
                 bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.7, "linewidth": 0},
             )
-    return _save_png(figure, path)
+    return figure
 
 
 def _check_png_target(path: str | os.PathLike) -> Path:
@@ -465,6 +476,84 @@ def render_usd(
         markers=markers,
     )
     return _draw(drawing, target, views=views, size=size, max_triangles=max_triangles)
+
+
+def render_gltf(
+    path_gltf: str | os.PathLike,
+    path_png: str | os.PathLike,
+    *,
+    frame: int | None = None,
+    views: Sequence[str] = ("front", "side"),
+    size: tuple[int, int] = (1200, 800),
+    max_triangles: int = 30_000,
+) -> Path:
+    """Draw a glTF / GLB file (``rigwarp rig -o OUT.glb``, or any skinned glTF) to a PNG, in its bind pose.
+
+    The mesh comes from :func:`rigwarp.mesh_io.load_mesh` (every primitive placed by its node), the
+    bones from the file's skin read as a skeleton (:func:`rigwarp.skeleton_io.load_skeleton`), leaf
+    joints named. Both are in the file's scene space (Y-up, glTF's convention).
+
+    Args:
+        path_gltf: A ``.glb`` / ``.gltf`` file.
+        path_png: Target ``.png``; written atomically.
+        frame: Must be ``None``: posing needs the USD output's skinning (render the ``.usda``).
+        views, size, max_triangles: As for :func:`render_preview`.
+
+    Returns:
+        ``path_png``.
+
+    Raises:
+        InputError: If the file cannot be read, or a frame is asked for.
+    """
+    from .mesh_io import load_mesh
+    from .skeleton_io import load_skeleton
+
+    target = _check_png_target(path_png)
+    for view in views:
+        if view not in VIEWS:
+            raise InputError(f"unknown view {view!r}; use one of {', '.join(VIEWS)}")
+    source = Path(path_gltf)
+    if frame is not None:
+        raise InputError(
+            f"{source}: --frame poses USD stages only; a glTF file is drawn in its bind pose "
+            "(render the rig's .usda for a frame)"
+        )
+    mesh = load_mesh(source)
+    bones, joints, markers = np.zeros((0, 2, 3)), np.zeros((0, 3)), []
+    try:
+        logic = load_skeleton(source)
+    except InputError:  # a glTF without a skin: the mesh alone
+        logic = None
+    if logic is not None:
+        joints = logic.world_rest_transforms()[:, :3, 3]
+        bones = _bone_segments(joints, logic.parents)
+        leaves = np.setdiff1d(np.arange(logic.joint_count), logic.parents[logic.parents >= 0])
+        markers = [_Marker(joints[j], logic.joint_names[j], _BONE_COLOR) for j in leaves.tolist()]
+    drawing = _Drawing(
+        np.asarray(mesh.vertices, dtype=np.float64),
+        np.asarray(mesh.faces, dtype=np.int64),
+        up_axis="Y",
+        title=source.stem,
+        bones=bones,
+        joints=joints,
+        markers=markers,
+    )
+    return _draw(drawing, target, views=views, size=size, max_triangles=max_triangles)
+
+
+def render_file(
+    path_in: str | os.PathLike,
+    path_png: str | os.PathLike,
+    *,
+    frame: int | None = None,
+    views: Sequence[str] = ("front", "side"),
+    size: tuple[int, int] = (1200, 800),
+    max_triangles: int = 30_000,
+) -> Path:
+    """Draw any rigwarp output to a PNG: :func:`render_gltf` for ``.glb`` / ``.gltf``, else :func:`render_usd`."""
+    suffix = Path(path_in).suffix.lower()
+    draw = render_gltf if suffix in (".glb", ".gltf") else render_usd
+    return draw(path_in, path_png, frame=frame, views=views, size=size, max_triangles=max_triangles)
 
 
 def _time_code(stage, source: Path, frame: int | None):
