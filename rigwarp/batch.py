@@ -57,9 +57,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .errors import InputError, RigwarpError, is_integer
-from .gltf import GLTF_SUFFIXES
 from .limb_args import parse_limbs_cell
-from .usdskel import USD_SUFFIXES
 
 __all__ = [
     "EXECUTORS",
@@ -77,7 +75,14 @@ __all__ = [
 MANIFEST_COLUMNS = ("mesh", "output", "skeleton", "limbs", "voxel_size")
 """Columns (CSV) or keys (JSON) a manifest row may have; ``mesh`` is required."""
 
-_OUTPUT_SUFFIXES = USD_SUFFIXES + GLTF_SUFFIXES
+
+def _output_suffixes() -> tuple[str, ...]:
+    # Imported here, not at the top: the writers pull in pxr and pygltflib (seconds), which a
+    # worker process pays for only when it rigs, and a test's stand-in worker never.
+    from .gltf import GLTF_SUFFIXES
+    from .usdskel import USD_SUFFIXES
+
+    return USD_SUFFIXES + GLTF_SUFFIXES
 
 
 @dataclass(frozen=True)
@@ -194,6 +199,7 @@ def read_manifest(
     folder = path.resolve().parent
     out_folder = folder if output_dir is None else Path(output_dir).resolve()
     default_skeleton = None if skeleton is None else Path(skeleton).resolve()
+    suffixes = _output_suffixes()
     jobs: list[BatchJob] = []
     seen: dict[Path, int] = {}
     for index, row in enumerate(_read_rows(path), start=1):
@@ -209,8 +215,8 @@ def read_manifest(
         if output is not None and not isinstance(output, str):
             raise InputError(f"{where}: output must be a file name, got {output!r}")
         output_path = out_folder / (output.strip() if output else f"{Path(mesh).stem}.usda")
-        if output_path.suffix.lower() not in _OUTPUT_SUFFIXES:
-            raise InputError(f"{where}: output {output_path.name!r} must end in one of {', '.join(_OUTPUT_SUFFIXES)}")
+        if output_path.suffix.lower() not in suffixes:
+            raise InputError(f"{where}: output {output_path.name!r} must end in one of {', '.join(suffixes)}")
         output_path = output_path.resolve()
         if output_path in seen:
             raise InputError(f"{where}: output {output_path} is also the output of row {seen[output_path]}")
@@ -379,37 +385,41 @@ def _died(job: BatchJob, attempts: int, detail: str) -> BatchRow:
 
 
 def _run_local(pending: list[BatchJob], finish, *, jobs: int, device: str | None, attempts: int, verbose: bool):
-    """Rows in ``jobs`` spawned processes; rows lost to a dead worker run again in a fresh pool."""
+    """Rows in ``jobs`` spawned processes; rows lost with a dead worker run again, each in a pool of its own.
+
+    One dead worker breaks a whole ``ProcessPoolExecutor``: every unfinished row comes back with
+    ``BrokenProcessPool``, the culprit among them and not told apart. So each such row is tried
+    again alone in a fresh one-process pool (up to ``attempts`` tries in all): the innocent ones
+    finish there, and only a row that kills its worker by itself fails.
+    """
     if jobs == 1 or len(pending) <= 1:
         for job in pending:
             finish(rig_one(job))
         return
     context = multiprocessing.get_context("spawn")  # no CUDA state is forked
-    tries = dict.fromkeys((job.index for job in pending), 0)
-    todo = pending
-    while todo:
-        lost = []
-        counter = context.Value("i", 0)
-        with ProcessPoolExecutor(
-            max_workers=min(jobs, len(todo)),
-            mp_context=context,
-            initializer=_init_worker,
-            initargs=(counter, device, verbose),
-        ) as pool:
-            futures = {pool.submit(_rig_in_worker, replace(job, device=device)): job for job in todo}
-            for future in as_completed(futures):
-                job = futures[future]
-                try:
-                    finish(future.result())
-                except BrokenProcessPool as exc:
-                    # One dead worker breaks the whole pool: every unfinished row comes back here,
-                    # the culprit among them; each is tried again, up to `attempts` times.
-                    tries[job.index] += 1
-                    if tries[job.index] >= attempts:
-                        finish(_died(job, tries[job.index], str(exc) or "process pool broken"))
-                    else:
-                        lost.append(job)
-        todo = sorted(lost, key=lambda job: job.index)
+
+    def pool(size: int) -> ProcessPoolExecutor:
+        initargs = (context.Value("i", 0), device, verbose)
+        return ProcessPoolExecutor(size, mp_context=context, initializer=_init_worker, initargs=initargs)
+
+    lost: list[tuple[BatchJob, str]] = []
+    with pool(min(jobs, len(pending))) as workers:
+        futures = {workers.submit(_rig_in_worker, replace(job, device=device)): job for job in pending}
+        for future in as_completed(futures):
+            try:
+                finish(future.result())
+            except BrokenProcessPool as exc:
+                lost.append((futures[future], str(exc) or "process pool broken"))
+    for job, detail in sorted(lost, key=lambda item: item[0].index):
+        for _attempt in range(2, attempts + 1):
+            try:
+                with pool(1) as alone:
+                    finish(alone.submit(_rig_in_worker, replace(job, device=device)).result())
+                break
+            except BrokenProcessPool as exc:
+                detail = str(exc) or detail
+        else:  # every try died (or attempts == 1: none after the first)
+            finish(_died(job, attempts, detail))
 
 
 def _run_dask(pending: list[BatchJob], finish, *, jobs: int, address: str | None, attempts: int, verbose: bool):

@@ -15,6 +15,8 @@ from rigwarp.errors import InputError
 from rigwarp.gltf import read_gltf
 from rigwarp.scenes.mannequin import DEMO_BVH_PATH, build_mannequin, load_demo_limbs
 
+from .batch_workers import die_once_then_pretend
+
 
 @pytest.fixture(scope="module")
 def meshes(tmp_path_factory):
@@ -137,3 +139,97 @@ def test_max_voxels_reaches_every_row_and_is_checked(meshes, tmp_path):
         read_manifest(manifest, skeleton=DEMO_BVH_PATH, max_voxels=0)
     status = main(["-q", "batch", str(manifest), "--skeleton", str(DEMO_BVH_PATH), "--max-voxels", "3000000"])
     assert status == 0 and (tmp_path / "anna.usda").is_file()
+
+
+# ------------------------------------------------------------------------------------ on a cluster
+
+_CLUSTER_ROWS = (  # mesh, skeleton, output: shared meshes x skeletons x formats, one non-human row
+    ("mesh2motion/m2m_kenney_zombie.glb", "makehuman/walk1.bvh", "zombie_walk.usda"),
+    ("mesh2motion/m2m_kenney_zombie.glb", "misc/test_mocapbank.bvh", "zombie_bank.glb"),
+    ("khronos/CesiumMan.glb", "makehuman/walk1.bvh", "cesium_walk.glb"),
+    ("khronos/CesiumMan.glb", "misc/test_mocapbank.bvh", "cesium_bank.usda"),
+    ("nonhuman/Fox.glb", "makehuman/walk1.bvh", "fox.usda"),
+    ("mesh2motion/m2m_quaternius_mannequin_male.glb", "misc/test_mocapbank.bvh", "mannequin_bank.usdc"),
+)
+
+
+def _cluster_manifest(shared_data, folder):
+    manifest = folder / "cluster.csv"
+    lines = ["mesh,skeleton,output,voxel_size"]
+    for mesh, skeleton, output in _CLUSTER_ROWS:
+        mesh_path, skeleton_path = shared_data / "characters" / mesh, shared_data / "bvh" / skeleton
+        if not mesh_path.is_file() or not skeleton_path.is_file():
+            pytest.skip(f"shared data file missing: {mesh_path if not mesh_path.is_file() else skeleton_path}")
+        # 1 % voxels (the default is 0.65 %): the same stages in a third of the time, for CI.
+        lines.append(f"{mesh_path},{skeleton_path},{output},0.01")
+    manifest.write_text("\n".join(lines) + "\n")
+    return manifest
+
+
+def _check_cluster_rows(rows, folder) -> None:
+    """Every row done or failed with its own message, every output whole, no temporary file left."""
+    assert [r.status for r in rows] == ["ok", "ok", "ok", "ok", "failed", "ok"], format_summary(rows)
+    assert "does not look like a human" in rows[4].message
+    for row in rows:
+        if row.output.suffix in (".glb", ".gltf"):
+            if row.status == "ok":
+                assert len(read_gltf(row.output).skins[0].joints) > 0
+        elif row.status == "ok":
+            stage = Usd.Stage.Open(str(row.output))
+            assert UsdSkel.Skeleton(stage.GetDefaultPrim().GetChild("Skeleton")).GetJointsAttr().Get()
+    assert not (folder / "fox.usda").exists()
+    assert not list(folder.glob(".*.tmp-*")), list(folder.glob(".*.tmp-*"))
+
+
+@pytest.mark.slow
+def test_dask_batch_survives_a_killed_worker(shared_data, tmp_path):
+    """Rig 6 shared rows on a Dask LocalCluster of 2 workers, SIGKILL one mid-row: the row is redone, none lost."""
+    import signal
+
+    distributed = pytest.importorskip("dask.distributed")
+    manifest = _cluster_manifest(shared_data, tmp_path)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=50
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        killed: list[tuple[str, list]] = []
+
+        def kill_a_busy_worker(row) -> None:
+            if killed:
+                return
+            busy = {addr: keys for addr, keys in client.processing().items() if keys}
+            if busy:  # a worker in the middle of a row
+                address, keys = next(iter(busy.items()))
+                pid = client.run(os.getpid, workers=[address])[address]
+                os.kill(pid, signal.SIGKILL)
+                killed.append((address, list(keys)))
+
+        rows = run_batch(manifest, executor="dask", address=cluster.scheduler_address, on_row=kill_a_busy_worker)
+    assert killed, "no worker was busy to kill"
+    lost_row = int(str(killed[0][1][0]).split("-")[2])
+    assert rows[lost_row - 1].status in ("ok", "failed") and "worker died" not in rows[lost_row - 1].message
+    _check_cluster_rows(rows, tmp_path)
+    again = run_batch(manifest)  # resumed (here, in this process): only the failed row runs again
+    assert [r.status for r in again] == ["skipped"] * 4 + ["failed", "skipped"]
+
+
+@pytest.mark.slow
+def test_local_batch_redoes_a_row_whose_worker_died(tmp_path, monkeypatch):
+    """Rerun a row lost with its local worker process (BrokenProcessPool) alone in a fresh pool; fail it
+    after 3 tries when it kills every worker, while the rows lost with it finish."""
+    import rigwarp.batch as batch
+
+    manifest = tmp_path / "die.csv"
+    manifest.write_text("mesh,output\n" + "".join(f"m{i}.obj,m{i}.usda\n" for i in range(1, 4)))
+    marker = tmp_path / "died-once"
+    monkeypatch.setenv("RIGWARP_TEST_DIE_ONCE", str(marker))
+    # The stand-in lives in a light module: every spawned worker imports it.
+    monkeypatch.setattr(batch, "_rig_in_worker", die_once_then_pretend)
+    rows = run_batch(manifest, jobs=2, skeleton=DEMO_BVH_PATH)
+    assert marker.is_file() and [r.status for r in rows] == ["ok"] * 3, format_summary(rows)
+    monkeypatch.setenv("RIGWARP_TEST_DIE_ONCE", "")  # now every try of row 1 dies
+    rows = run_batch(manifest, jobs=2, skeleton=DEMO_BVH_PATH, attempts=2)
+    assert [r.status for r in rows] == ["failed", "ok", "ok"], format_summary(rows)
+    assert "worker died while rigging this row, 2 times" in rows[0].message
