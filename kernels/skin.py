@@ -113,6 +113,8 @@ def relax_frontier_kernel(
     bone_count: int,
     influences: int,
     next_stamp: int,
+    owner: wp.array[wp.int32],
+    reach: wp.array[wp.uint8],
     distance: wp.array[wp.int32],
     stamp: wp.array[wp.int32],
     next_frontier: wp.array[wp.int32],
@@ -125,6 +127,12 @@ def relax_frontier_kernel(
     strictly nearer is not propagated: every voxel reached through it has those bones strictly nearer
     too (triangle inequality), so the bone cannot be among that voxel's ``influences`` nearest. The
     distances of the bones that are among a voxel's nearest stay exact, whatever the thread order.
+
+    Body parts: bone ``b`` enters voxel ``t`` only where ``reach[b * bone_count + owner[t]]`` is
+    non-zero, ``owner`` (S,) being each voxel's nearest bone (a first, unrestricted pass) and
+    ``reach`` (B * B,) which owners' voxels each bone may cross (itself and its neighbours in the
+    skeleton): a bone spreads through its own part and its neighbours', never across a touching
+    part of another limb. An all-ones ``reach`` with ``owner`` all 0 restricts nothing.
     """
     tid = wp.tid()
     pair = frontier[tid]
@@ -144,6 +152,8 @@ def relax_frontier_kernel(
             for dk in range(-1, 2):
                 t = voxel_id_at(voxel_index, ijk[0] + di, ijk[1] + dj, ijk[2] + dk)
                 if t >= 0 and t != s:
+                    if reach[b * bone_count + owner[t]] == wp.uint8(0):
+                        continue
                     candidate = d + step_length(wp.abs(di) + wp.abs(dj) + wp.abs(dk))
                     target = t * bone_count + b
                     if candidate < wp.atomic_min(distance, target, candidate):

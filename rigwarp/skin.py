@@ -50,6 +50,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 import warp as wp
 
 from .device import resolve_device
@@ -59,6 +61,7 @@ from .types import Mesh, Rig, VoxelGrid
 
 __all__ = [
     "DEFAULT_FALLOFF",
+    "DEFAULT_SMOOTHING",
     "SKINNING_METHOD",
     "bone_segments",
     "inverse_distance_weights",
@@ -72,13 +75,21 @@ SKINNING_METHOD = "geodesic-voxel-binding"
 DEFAULT_FALLOFF = 0.005
 """Default blend width of the falloff, as a fraction of the mesh's extent."""
 
+DEFAULT_SMOOTHING = 0.02
+"""Default width of the surface smoothing of the weights, as a fraction of the mesh's extent."""
+
 _SAMPLES_PER_VOXEL = 4  # segment samples per voxel edge when rasterizing bones
 _MIN_DISTANCE_VOXELS = 1e-3  # distances are clamped to this [voxel edges] so weights stay finite
 # A vertex's offset to its solid voxel's centre counts up to half a voxel diagonal: it refines the
 # distance of vertices in or next to the solid, while vertices far outside it (parts lost by the
 # voxelization) take their nearest solid voxel's weights instead of an ever flatter blend.
 _MAX_OFFSET_VOXELS = 0.5 * math.sqrt(3.0)
-_POINT_CHUNK = 1 << 16  # vertices per chunk in the Euclidean point-to-segment distances
+_PRUNE_WEIGHT = 1e-3  # smoothed weights below this share of a vertex's strongest are dropped
+_POINT_CHUNK = 1 << 16
+# A head is a rigid knob on a stalk where the narrowest section of its chain is at most this share of
+# the thickness (inscribed radius) on both sides of it (CesiumMan's helmet on its neck: 0.3); a
+# human neck is ~0.7 of the head's, and there the geodesic weights are left as they are.
+_NECK_RATIO = 0.5  # vertices per chunk in the Euclidean point-to-segment distances
 
 
 def bone_segments(rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -108,6 +119,9 @@ def skin_weights(
     *,
     influences: int = 4,
     falloff: float = DEFAULT_FALLOFF,
+    part_limit: bool = True,
+    smoothing: float = DEFAULT_SMOOTHING,
+    rigid_head: bool = True,
     occupancy_device: wp.array | None = None,
     device: wp.DeviceLike = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -172,8 +186,27 @@ def skin_weights(
         seg_starts, seg_ends, bone_of_segment, bone_count, shape, voxel_index_wp, solid_ijk_wp, max_radius, device
     )
 
+    owner = reach = None
+    if (part_limit or rigid_head) and bone_count > 1:
+        # First pass: each voxel's nearest bone (its body part); the second keeps bones to their parts.
+        nearest = _geodesic_distances(
+            seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, 1, device
+        )
+        owner = _voxel_owners(nearest, solid_count, bone_count, device)
+        del nearest
+        if part_limit:
+            reach = _bone_reach(rig, bone_joint)
     distance = _geodesic_distances(
-        seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, influences, device
+        seed_pairs,
+        seed_values,
+        solid_ijk_wp,
+        voxel_index_wp,
+        bone_count,
+        pair_count,
+        influences,
+        device,
+        owner=owner if reach is not None else None,
+        reach=reach,
     )
 
     grid_vertices = wp.array((vertices - origin) / voxel_length, dtype=wp.vec3d, device=device)
@@ -212,6 +245,38 @@ def skin_weights(
     if lost.any():
         fallback_indices, fallback_weights = _ranked_euclidean(vertices[lost], rig, influences, power=None)
         indices[lost], weights[lost] = fallback_indices, fallback_weights
+    core = None
+    if rigid_head and owner is not None:
+        core = _rigid_head_core(
+            rig, grid, vertices, vertex_voxel, voxel_index_wp, solid_ijk_wp, owner, bone_joint, device
+        )
+        if core is not None:
+            indices, weights = _blend_rigid(indices, weights, *core, rig.joint_count)
+    if smoothing > 0 and len(mesh.faces):
+        allowed = None
+        if reach is not None:
+            # A joint may keep smoothed weight only where its bone could reach the vertex's part.
+            ids = vertex_voxel.numpy()
+            vertex_owner = np.where(ids >= 0, owner.numpy()[np.maximum(ids, 0)], -1)
+            allowed = np.zeros((bone_count + 1, rig.joint_count), dtype=bool)
+            allowed[:bone_count, bone_joint] = reach
+            allowed[bone_count] = True  # a vertex without a voxel: no limit
+            part = np.where(vertex_owner >= 0, vertex_owner, bone_count)
+            if core is not None:
+                # The rigid head's joint may weigh on every vertex of the head part, whatever bone owns it.
+                table = np.concatenate([allowed, allowed])
+                table[bone_count + 1 :, core[1]] = True
+                allowed, part = table, np.where(core[0] > 0, part + bone_count + 1, part)
+            allowed = (allowed, part)
+        indices, weights = _smooth_on_surface(
+            vertices,
+            np.asarray(mesh.faces),
+            indices,
+            weights,
+            rig.joint_count,
+            smoothing * _extent(mesh, vertices),
+            allowed=allowed,
+        )
     return indices, weights
 
 
@@ -485,8 +550,19 @@ def _geodesic_distances(
     pair_count: int,
     influences: int,
     device,
+    *,
+    owner: wp.array | None = None,
+    reach: np.ndarray | None = None,
 ) -> wp.array:
-    """Relax distances from the seeds through the solid; returns ``distance`` (S * B,) int32 on ``device``."""
+    """Relax distances from the seeds through the solid; returns ``distance`` (S * B,) int32 on ``device``.
+
+    ``owner`` (S,) int32 and ``reach`` (B, B) bool limit each bone to the parts it may cross
+    (``relax_frontier_kernel``); ``None`` for no limit.
+    """
+    if owner is None:
+        owner = wp.zeros(len(solid_ijk_wp), dtype=wp.int32, device=device)
+        reach = np.ones((bone_count, bone_count), dtype=bool)
+    reach_wp = wp.array(np.ascontiguousarray(reach, dtype=np.uint8).reshape(-1), dtype=wp.uint8, device=device)
     distance = wp.full(pair_count, _kernels.DISTANCE_INFINITY, dtype=wp.int32, device=device)
     stamp = wp.zeros(pair_count, dtype=wp.int32, device=device)
     frontier = wp.empty(pair_count, dtype=wp.int32, device=device)
@@ -509,7 +585,7 @@ def _geodesic_distances(
         wp.launch(
             _kernels.relax_frontier_kernel,
             dim=count,
-            inputs=[frontier, solid_ijk_wp, voxel_index_wp, bone_count, influences, wave + 1],
+            inputs=[frontier, solid_ijk_wp, voxel_index_wp, bone_count, influences, wave + 1, owner, reach_wp],
             outputs=[distance, stamp, next_frontier, next_count],
             device=device,
         )
@@ -517,6 +593,42 @@ def _geodesic_distances(
         frontier, next_frontier = next_frontier, frontier
         wave += 1
     return distance
+
+
+def _voxel_owners(distance: wp.array, solid_count: int, bone_count: int, device) -> wp.array:
+    """Nearest bone (S,) int32 of every solid voxel (lowest bone on ties; 0 where none reached)."""
+    voxels = wp.array(np.arange(solid_count, dtype=np.int32), dtype=wp.int32, device=device)
+    bones = wp.empty((solid_count, 1), dtype=wp.int32, device=device)
+    bone_distance = wp.empty((solid_count, 1), dtype=wp.int32, device=device)
+    wp.launch(
+        _kernels.select_nearest_bones_kernel,
+        dim=solid_count,
+        inputs=[voxels, distance, bone_count, 1],
+        outputs=[bones, bone_distance],
+        device=device,
+    )
+    owner = np.maximum(bones.numpy()[:, 0], 0)
+    return wp.array(owner, dtype=wp.int32, device=device)
+
+
+def _bone_reach(rig: Rig, bone_joint: np.ndarray) -> np.ndarray:
+    """(B, B) bool: whether bone ``a`` may cross the part of bone ``b``: ``b`` is ``a`` or next to it in the tree.
+
+    Bones are joints that drive segments (``bone_joint``); two bones are neighbours where one's joint
+    is the other's parent, or where the joint between them drives no bone (a zero-bone joint, e.g. a
+    leaf's parent chain) so the nearest bone-driving ancestor stands in for the parent.
+    """
+    parents = np.asarray(rig.parents, dtype=np.int64)
+    bone_of = np.full(rig.joint_count, -1, dtype=np.int64)
+    bone_of[bone_joint] = np.arange(len(bone_joint))
+    reach = np.eye(len(bone_joint), dtype=bool)
+    for b, joint in enumerate(bone_joint):
+        parent = parents[joint]
+        while parent >= 0 and bone_of[parent] < 0:
+            parent = parents[parent]
+        if parent >= 0:
+            reach[b, bone_of[parent]] = reach[bone_of[parent], b] = True
+    return reach
 
 
 def _finish_rows(indices: np.ndarray, weights: np.ndarray, joint_count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -586,3 +698,235 @@ def _extent_of(vertices: np.ndarray) -> float:
         return 1.0
     extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0)))
     return extent if extent > 0 else 1.0
+
+
+def _cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> tuple[scipy.sparse.csc_matrix, np.ndarray]:
+    """Cotangent stiffness ``L`` (V, V) (positive semi-definite, rows summing to 0) and lumped mass (V,).
+
+    Cotangents are clamped at 0 (obtuse angles would make off-diagonal weights positive and let
+    diffusion go below 0) and degenerate triangles give none; the mass is a third of the area of the
+    triangles around each vertex, floored so unused or degenerate vertices keep a solvable row.
+    """
+    vertex_count = len(vertices)
+    corners = vertices[faces]  # (F, 3, 3)
+    rows, cols, values = [], [], []
+    for k in range(3):
+        i, j, o = faces[:, (k + 1) % 3], faces[:, (k + 2) % 3], corners[:, k]
+        a = corners[:, (k + 1) % 3] - o
+        b = corners[:, (k + 2) % 3] - o
+        cross = np.linalg.norm(np.cross(a, b), axis=1)
+        cot = np.einsum("ij,ij->i", a, b) / np.maximum(cross, 1e-30)
+        cot = np.where(cross > 1e-30, np.clip(cot, 0.0, 1e6), 0.0) * 0.5
+        rows += [i, j]
+        cols += [j, i]
+        values += [cot, cot]
+    rows, cols, values = np.concatenate(rows), np.concatenate(cols), np.concatenate(values)
+    off = scipy.sparse.coo_matrix((-values, (rows, cols)), shape=(vertex_count, vertex_count)).tocsr()
+    laplacian = off - scipy.sparse.diags(np.asarray(off.sum(axis=1)).ravel())
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    mass = np.bincount(faces.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=vertex_count)
+    floor = 1e-6 * max(float(mass.mean()), 1e-30)
+    return laplacian.tocsc(), np.maximum(mass, floor)
+
+
+def _smooth_on_surface(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    indices: np.ndarray,
+    weights: np.ndarray,
+    joint_count: int,
+    width: float,
+    *,
+    allowed: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Diffuse the weights over the mesh surface for a distance ``width`` [mesh units]; keep the N strongest.
+
+    One implicit heat step ``(M + t L) W' = M W`` with ``t = width**2 / 2`` (a Gaussian of standard
+    deviation ``width`` on a flat surface), cotangent ``L`` and lumped mass ``M``: it blurs the
+    hard edges where two bones' parts meet over a band of about ``width``, along the surface only (a
+    hand resting on a thigh shares no edge with it, so nothing flows between them). ``L`` has
+    non-negative weights and zero row sums, so the result stays >= 0 and every row still sums to 1.
+    """
+    vertex_count, slots = indices.shape
+    used = np.unique(indices[weights > 0])
+    column = np.full(joint_count, -1, dtype=np.int64)
+    column[used] = np.arange(len(used))
+    dense = np.zeros((vertex_count, len(used)))
+    np.add.at(dense, (np.repeat(np.arange(vertex_count), slots), column[indices.reshape(-1)]),
+              np.where(weights > 0, weights, 0.0).reshape(-1))
+    laplacian, mass = _cotangent_laplacian(vertices, faces)
+    system = scipy.sparse.diags(mass) + (0.5 * width * width) * laplacian
+    smoothed = scipy.sparse.linalg.splu(system.tocsc()).solve(mass[:, None] * dense)
+    # Diffusion reaches every vertex of a connected surface, with exponentially small weights far
+    # away; below _PRUNE_WEIGHT a joint moves the vertex by under a thousandth of its own motion, so
+    # it is dropped rather than left as a faint pull from across the body (a head vertex on an arm).
+    if allowed is not None:
+        # (table (P, J) bool, part (V,)): joint j may weigh on vertex v only if table[part[v], j].
+        table, part = allowed
+        keep = table[part][:, used]
+        smoothed = np.where(keep, smoothed, 0.0)
+        smoothed = np.where(keep.any(axis=1, keepdims=True), smoothed, dense)  # nothing allowed: unsmoothed
+    smoothed = np.where(smoothed >= _PRUNE_WEIGHT * smoothed.max(axis=1, keepdims=True), smoothed, 0.0)
+    order = np.argsort(-smoothed, axis=1, kind="stable")[:, :slots]
+    top = np.take_along_axis(smoothed, order, axis=1)
+    new_indices = np.where(top > 0, used[order], -1)
+    sums = top.sum(axis=1, keepdims=True)
+    top = np.where(sums > 0, top / np.where(sums > 0, sums, 1.0), 0.0)
+    return _finish_rows(new_indices, top, joint_count)
+
+
+def _chain_to_leaf(rig: Rig, joint: int) -> list[int]:
+    """Joints from the root down to ``joint`` and on through first children to a leaf."""
+    parents = np.asarray(rig.parents, dtype=np.int64)
+    chain = []
+    j = joint
+    while j >= 0:
+        chain.append(int(j))
+        j = parents[j]
+    chain.reverse()
+    children = np.flatnonzero(parents == chain[-1])
+    while len(children):
+        chain.append(int(children[0]))
+        children = np.flatnonzero(parents == chain[-1])
+    return chain
+
+
+def _rigid_head_core(
+    rig: Rig,
+    grid: VoxelGrid,
+    vertices: np.ndarray,
+    vertex_voxel: wp.array,
+    voxel_index_wp: wp.array,
+    solid_ijk_wp: wp.array,
+    owner: wp.array,
+    bone_joint: np.ndarray,
+    device,
+) -> tuple[np.ndarray, int] | None:
+    """The head's rigid part where the solid narrows to a neck: (vertex share in the part (V,), head joint).
+
+    The chain from the root through the head joint (``rig.limb_joints["head"]``) to its leaf is
+    sampled every half voxel, with the inscribed radius (Euclidean distance transform of the solid,
+    in a box around the chain's upper half) at each sample. The neck is the thinnest sample whose
+    radius is at most :data:`_NECK_RATIO` of the thickest on either side of it; none such, no core.
+    The part is the piece of solid beyond the plane through the neck, normal to the chain, that holds
+    the thickest sample beyond it, within 1.5 of that radius of the chain. A vertex's share rises from 0
+    at the plane to 1 one neck radius beyond it. The head joint is the limb joint, or its nearest
+    ancestor that drives a bone.
+    """
+    import scipy.ndimage
+
+    head = rig.limb_joints.get("head", -1) if rig.limb_joints else -1
+    if not (is_integer(head) and 0 <= head < rig.joint_count):
+        return None
+    parents = np.asarray(rig.parents, dtype=np.int64)
+    driver = int(head)
+    while driver >= 0 and not np.any(parents == driver):
+        driver = int(parents[driver])
+    if driver < 0:
+        return None
+    chain = _chain_to_leaf(rig, int(head))
+    bone_set = set(bone_joint.tolist())
+    voxel_length = float(grid.voxel_length)
+    origin = np.asarray(grid.origin, dtype=np.float64)
+    points = (np.asarray(rig.positions, dtype=np.float64)[chain] - origin) / voxel_length  # [voxels]
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    if arc[-1] < 4:
+        return None
+    samples_arc = np.arange(0.0, arc[-1], 0.5)
+    samples = np.stack([np.interp(samples_arc, arc, points[:, a]) for a in range(3)], axis=1)
+    # The chain beyond the joint where the arms part from it (the neck lies above the shoulders), or
+    # its upper half (hips to head top) where the rig names no hand; a box around it with a margin
+    # of that length holds the head and the shoulders beside the neck.
+    start = 0.5 * arc[-1]
+    parting_joint = chain[0]
+    hands = [rig.limb_joints.get(tag, -1) for tag in ("left_hand", "right_hand")]
+    hands = [int(h) for h in hands if is_integer(h) and 0 <= h < rig.joint_count]
+    if hands:
+        ancestors = set(_chain_to_leaf(rig, hands[0])[: _chain_to_leaf(rig, hands[0]).index(hands[0]) + 1])
+        for h in hands[1:]:
+            ancestors &= set(_chain_to_leaf(rig, h)[: _chain_to_leaf(rig, h).index(h) + 1])
+        parting = [k for k, j in enumerate(chain) if j in ancestors]
+        if parting:
+            start = arc[parting[-1]]
+            parting_joint = chain[parting[-1]]
+    upper = samples_arc >= start
+    samples, samples_arc = samples[upper], samples_arc[upper]
+    if len(samples) < 4:
+        return None
+    margin = arc[-1] - start + 2
+    shape = np.array(grid.shape if hasattr(grid, "shape") else np.shape(grid.occupancy))
+    lo = np.clip(np.floor(samples.min(axis=0) - margin).astype(int), 0, shape)
+    hi = np.clip(np.ceil(samples.max(axis=0) + margin).astype(int) + 1, 0, shape)
+    box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True))
+    ids_in_box = wp.clone(voxel_index_wp[box[0], box[1], box[2]]).numpy()  # (synchronization point!)
+    solid = ids_in_box >= 0
+    if not solid.any():
+        return None
+    radius = scipy.ndimage.distance_transform_edt(solid)
+    cells = np.floor(samples).astype(int) - lo
+    inside = np.all((cells >= 0) & (cells < solid.shape), axis=1)
+    r = np.zeros(len(samples))
+    r[inside] = radius[tuple(cells[inside].T)]
+    after = np.maximum.accumulate(r[::-1])[::-1]
+    # Only the head's side counts: a torso may be no thicker than its neck (CesiumMan's is flat).
+    narrow = r <= _NECK_RATIO * after
+    narrow &= r > 0
+    if not narrow.any():
+        return None
+    neck = int(np.flatnonzero(narrow)[np.argmin(r[narrow])])
+    neck_radius = float(r[neck])
+    beyond = np.arange(neck + 1, len(samples))
+    peak = int(beyond[np.argmax(r[beyond])])
+    tangent = samples[min(neck + 2, len(samples) - 1)] - samples[max(neck - 2, 0)]
+    tangent /= max(np.linalg.norm(tangent), 1e-12)
+    ijk = np.indices(solid.shape, dtype=np.float64).reshape(3, -1).T + 0.5
+    height = (ijk + lo - samples[neck]) @ tangent
+    # The head's own voxels: nearest to a bone of the chain beyond the arms' parting (not to a
+    # shoulder the plane may graze), and within twice the head's radius of the chain.
+    chain_bones = np.searchsorted(bone_joint, [j for j in chain[chain.index(parting_joint) + 1 :] if j in bone_set])
+    owners = owner.numpy()[np.maximum(ids_in_box, 0)]
+    own = solid & np.isin(owners, chain_bones)
+    near = _point_polyline_distance(ijk + lo, samples[neck:]) <= 2.0 * r[peak] + 1
+    candidate = own.reshape(-1) & (height > 0) & near
+    labels, _ = scipy.ndimage.label(candidate.reshape(solid.shape), structure=np.ones((3, 3, 3)))
+    label = labels[tuple(cells[peak])]
+    if label == 0:
+        return None
+    part = labels == label
+    ids = vertex_voxel.numpy()
+    vertex_ijk = _solid_voxels_of(np.maximum(ids, 0), solid_ijk_wp, device) - lo
+    in_box = np.all((vertex_ijk >= 0) & (vertex_ijk < solid.shape), axis=1) & (ids >= 0)
+    in_part = np.zeros(len(vertices), dtype=bool)
+    in_part[in_box] = part[tuple(vertex_ijk[in_box].T)]
+    vertex_height = ((vertices - origin) / voxel_length - samples[neck]) @ tangent
+    share = np.where(in_part, np.clip(vertex_height / max(neck_radius, 1.0), 0.0, 1.0), 0.0)
+    return share, driver
+
+
+def _point_polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Euclidean distance (P,) of points (P, 3) to a polyline (K, 3), K >= 1."""
+    if len(polyline) == 1:
+        return np.linalg.norm(points - polyline[0], axis=1)
+    best = np.full(len(points), np.inf)
+    for a, b in zip(polyline[:-1], polyline[1:], strict=True):
+        np.minimum(best, _point_segment_distance(points, a[None], b[None])[:, 0], out=best)
+    return best
+
+
+def _blend_rigid(
+    indices: np.ndarray, weights: np.ndarray, share: np.ndarray, joint: int, joint_count: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move ``share`` (V,) of every vertex's weight onto ``joint``; rows re-sorted, N strongest kept."""
+    slots = indices.shape[1]
+    ext_indices = np.concatenate([indices.astype(np.int64), np.full((len(indices), 1), joint)], axis=1)
+    ext_weights = np.concatenate([weights * (1.0 - share[:, None]), share[:, None]], axis=1)
+    # Merge the added slot into an existing slot of the same joint.
+    same = ext_indices[:, :slots] == joint
+    ext_weights[:, slots] += (ext_weights[:, :slots] * same).sum(axis=1)
+    ext_weights[:, :slots] = np.where(same, 0.0, ext_weights[:, :slots])
+    order = np.argsort(-ext_weights, axis=1, kind="stable")[:, :slots]
+    top = np.take_along_axis(ext_weights, order, axis=1)
+    top_indices = np.where(top > 0, np.take_along_axis(ext_indices, order, axis=1), -1)
+    top = top / np.maximum(top.sum(axis=1, keepdims=True), 1e-30)
+    return _finish_rows(top_indices, top, joint_count)
