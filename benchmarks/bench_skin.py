@@ -277,8 +277,18 @@ def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.bincount(faces.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=len(vertices))
 
 
-def true_rig(logic: LogicSkeleton, geometric: GeometricSkeleton | None = None) -> Rig:
-    """A rig bound at the logic skeleton's (true) rest joints, identity rotations."""
+def true_rig(
+    logic: LogicSkeleton, geometric: GeometricSkeleton | None = None, character: Character | None = None
+) -> Rig:
+    """A rig bound at the logic skeleton's (true) rest joints, identity rotations.
+
+    With ``character`` the rig's ``limb_joints`` name its head and wrist joints, as a fitted rig's do
+    (the rigid head core of :func:`rigwarp.skin.skin_weights` reads them).
+    """
+    limb_joints = {}
+    if character is not None:
+        major = major_joints(character)
+        limb_joints = {"head": major["head"], "left_hand": major["left_wrist"], "right_hand": major["right_wrist"]}
     bind = logic.world_rest_transforms()
     return Rig(
         joint_names=list(logic.joint_names),
@@ -288,7 +298,7 @@ def true_rig(logic: LogicSkeleton, geometric: GeometricSkeleton | None = None) -
         logic=logic,
         geometric=geometric,
         limb_nodes={},
-        limb_joints={},
+        limb_joints=limb_joints,
     )
 
 
@@ -368,7 +378,7 @@ def evaluate(
     geometric = extract_skeleton(character.mesh, voxel_size=voxel_size, device=device)
 
     areas = vertex_areas(character.mesh.vertices, character.mesh.faces)
-    exact = true_rig(logic, geometric)
+    exact = true_rig(logic, geometric, character)
     isolated = {}
     for method in methods:
         indices, weights = method_weights(method, exact, character, geometric, device=device)

@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.ndimage
 import scipy.sparse
 import scipy.sparse.linalg
 import warp as wp
@@ -767,6 +768,9 @@ def _smooth_on_surface(
         smoothed = np.where(keep, smoothed, 0.0)
         smoothed = np.where(keep.any(axis=1, keepdims=True), smoothed, dense)  # nothing allowed: unsmoothed
     smoothed = np.where(smoothed >= _PRUNE_WEIGHT * smoothed.max(axis=1, keepdims=True), smoothed, 0.0)
+    if len(used) < slots:  # fewer joints than slots in all: pad, the padding is filled by _finish_rows
+        smoothed = np.pad(smoothed, ((0, 0), (0, slots - len(used))))
+        used = np.concatenate([used, np.full(slots - len(used), -1)])
     order = np.argsort(-smoothed, axis=1, kind="stable")[:, :slots]
     top = np.take_along_axis(smoothed, order, axis=1)
     new_indices = np.where(top > 0, used[order], -1)
@@ -813,8 +817,6 @@ def _rigid_head_core(
     at the plane to 1 one neck radius beyond it. The head joint is the limb joint, or its nearest
     ancestor that drives a bone.
     """
-    import scipy.ndimage
-
     head = rig.limb_joints.get("head", -1) if rig.limb_joints else -1
     if not (is_integer(head) and 0 <= head < rig.joint_count):
         return None
@@ -880,16 +882,21 @@ def _rigid_head_core(
     peak = int(beyond[np.argmax(r[beyond])])
     tangent = samples[min(neck + 2, len(samples) - 1)] - samples[max(neck - 2, 0)]
     tangent /= max(np.linalg.norm(tangent), 1e-12)
-    ijk = np.indices(solid.shape, dtype=np.float64).reshape(3, -1).T + 0.5
-    height = (ijk + lo - samples[neck]) @ tangent
     # The head's own voxels: nearest to a bone of the chain beyond the arms' parting (not to a
     # shoulder the plane may graze), and within twice the head's radius of the chain.
     chain_bones = np.searchsorted(bone_joint, [j for j in chain[chain.index(parting_joint) + 1 :] if j in bone_set])
     owners = owner.numpy()[np.maximum(ids_in_box, 0)]
     own = solid & np.isin(owners, chain_bones)
-    near = _point_polyline_distance(ijk + lo, samples[neck:]) <= 2.0 * r[peak] + 1
-    candidate = own.reshape(-1) & (height > 0) & near
-    labels, _ = scipy.ndimage.label(candidate.reshape(solid.shape), structure=np.ones((3, 3, 3)))
+    if not own.any():
+        return None
+    own_cells = np.argwhere(own)
+    height = (own_cells + 0.5 + lo - samples[neck]) @ tangent
+    polyline = np.concatenate([samples[neck : neck + 1], points[arc > samples_arc[neck]]])
+    above = height > 0
+    near = _point_polyline_distance(own_cells[above] + 0.5 + lo, polyline) <= 2.0 * r[peak] + 1
+    candidate = np.zeros(solid.shape, dtype=bool)
+    candidate[tuple(own_cells[above][near].T)] = True
+    labels, _ = scipy.ndimage.label(candidate, structure=np.ones((3, 3, 3)))
     label = labels[tuple(cells[peak])]
     if label == 0:
         return None
