@@ -62,6 +62,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -70,6 +72,7 @@ import warp as wp
 
 from benchmarks.report import machine_description, markdown_table, update_section
 from groundtruth.characters import (
+    ALL_CHARACTERS,
     Character,
     default_data_dir,
     extremities,
@@ -78,6 +81,7 @@ from groundtruth.characters import (
     load_quaternius,
     major_joints,
 )
+from groundtruth.posing import HARD_POSES, hard_pose
 from rigwarp.fit import fit
 from rigwarp.pipeline import extract_skeleton
 from rigwarp.retarget import retarget_motion, world_animation
@@ -92,7 +96,26 @@ TIMING_SIZES = (0.0065, 0.004)
 MOTION_FRAMES = 10
 INFLUENCES = 4
 CMU_BVH = Path("bvh") / "cmu" / "01_01.bvh"
-METHODS = ("ours", "nearest bone", "inverse distance")
+METHODS = ("ours", "ours before", "bone heat", "nearest bone", "inverse distance")
+"""``ours before``: :func:`rigwarp.skin.skin_weights` with its body-part limit, surface smoothing and
+rigid head switched off (the method as it was before them)."""
+HARD_POSE_NAMES = ("arms_overhead", "sitting", "crouching", "leg_raised", "hands_on_hips")
+"""Hard poses of :data:`groundtruth.posing.HARD_POSES` added to the motion frames (the rest of them
+only turn the whole body, which changes no vertex error)."""
+QUALITY_CHARACTERS = (
+    "makehuman",
+    "quaternius",
+    "cesiumman",
+    "ual2-mannequin-f",
+    "spacesuit",
+    "witch",
+    "zombie-chubby",
+    "m2m-mannequin-male",
+    "m2m-kenney-zombie",
+)
+"""Characters of the true-joints table (:data:`groundtruth.characters.ALL_CHARACTERS` labels; the
+MakeHuman shape variants share the base mesh's topology and weights and are left out for time)."""
+END_TO_END_CHARACTERS = ("makehuman", "quaternius", "cesiumman")
 
 # Tag -> the tag whose joint ends its bone, for the rest correction; tags absent inherit from REST_FROM.
 _NEXT_TAG = {
@@ -302,6 +325,74 @@ def true_rig(
     )
 
 
+def bone_heat_weights(rig: Rig, mesh, solid, *, influences: int = INFLUENCES) -> tuple[np.ndarray, np.ndarray]:
+    """Bone heat weights (Baran & Popović 2007, Pinocchio's), our implementation: a peer, not rigwarp's.
+
+    For each bone ``b`` solve ``(L + M H) w_b = M H p_b`` on the mesh (cotangent stiffness ``L``,
+    lumped mass ``M``, the steady heat equation ``-Δw + H (w - p) = 0``): ``H_v = 1 / d_v**2`` with
+    ``d_v`` the distance from vertex ``v`` to its nearest *visible* bone, and ``p_b(v) = 1`` where
+    ``b`` is that bone (``1/k`` each for ``k`` bones within 1 % of that distance). A bone is visible
+    from a vertex where the straight segment from the vertex to the bone's nearest point stays in the
+    solid (eight samples from 10 % of the way on; the voxelized solid stands in for Pinocchio's ray
+    test against the mesh); with none visible the nearest bone counts. The ``influences`` largest
+    weights are kept and normalised.
+    """
+    from rigwarp.skin import _cotangent_laplacian, _finish_rows, _point_segment_distance, bone_segments
+
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    starts, ends, segment_joint = bone_segments(rig)
+    bone_joint = np.unique(segment_joint)
+    bone_of_segment = np.searchsorted(bone_joint, segment_joint)
+    per_segment = _point_segment_distance(vertices, starts, ends)  # (V, S)
+    occupancy = np.asarray(solid.occupancy) != 0
+    origin, length = np.asarray(solid.origin, dtype=np.float64), float(solid.voxel_length)
+    visible_segment = np.zeros(per_segment.shape, dtype=bool)
+    axis = ends - starts
+    length2 = np.maximum(np.einsum("ij,ij->i", axis, axis), 1e-30)
+    for s_id in range(len(starts)):
+        t = np.clip((vertices - starts[s_id]) @ axis[s_id] / length2[s_id], 0.0, 1.0)
+        nearest = starts[s_id] + t[:, None] * axis[s_id]
+        ok = np.ones(len(vertices), dtype=bool)
+        for u in np.linspace(0.1, 1.0, 8):
+            cell = np.floor((vertices + u * (nearest - vertices) - origin) / length).astype(np.int64)
+            inside = np.all((cell >= 0) & (cell < occupancy.shape), axis=1)
+            hit = np.zeros(len(vertices), dtype=bool)
+            hit[inside] = occupancy[tuple(cell[inside].T)]
+            ok &= hit
+        visible_segment[:, s_id] = ok
+    per_bone = np.full((len(vertices), len(bone_joint)), np.inf)
+    visible = np.zeros_like(per_bone, dtype=bool)
+    for s_id, b in enumerate(bone_of_segment):
+        np.minimum(per_bone[:, b], per_segment[:, s_id], out=per_bone[:, b])
+        visible[:, b] |= visible_segment[:, s_id]
+    seen = np.where(visible, per_bone, np.inf)
+    none_seen = ~visible.any(axis=1)
+    seen[none_seen] = per_bone[none_seen]
+    nearest = seen.min(axis=1, keepdims=True)
+    extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0)))
+    nearest = np.maximum(nearest, 1e-4 * extent)
+    ties = seen <= nearest * 1.01
+    p = ties / ties.sum(axis=1, keepdims=True)
+    heat = 1.0 / nearest[:, 0] ** 2
+    laplacian, mass = _cotangent_laplacian(vertices, faces)
+    system = (laplacian + scipy.sparse.diags(mass * heat)).tocsc()
+    solved = scipy.sparse.linalg.splu(system).solve((mass * heat)[:, None] * p)
+    solved = np.maximum(solved, 0.0)
+    slots = min(influences, len(bone_joint))
+    order = np.argsort(-solved, axis=1, kind="stable")[:, :slots]
+    top = np.take_along_axis(solved, order, axis=1)
+    indices = np.full((len(vertices), influences), -1, dtype=np.int64)
+    weights = np.zeros((len(vertices), influences))
+    indices[:, :slots] = np.where(top > 0, bone_joint[order], -1)
+    sums = top.sum(axis=1, keepdims=True)
+    weights[:, :slots] = np.where(sums > 0, top / np.where(sums > 0, sums, 1.0), 0.0)
+    lost = sums[:, 0] <= 0
+    indices[lost, 0] = bone_joint[np.argmin(seen[lost], axis=1)]
+    weights[lost, 0] = 1.0
+    return _finish_rows(indices, weights, rig.joint_count)
+
+
 def method_weights(
     method: str,
     rig: Rig,
@@ -315,6 +406,10 @@ def method_weights(
     if method == "ours":
         kwargs = {} if falloff is None else {"falloff": falloff}
         return skin_weights(rig, character.mesh, geometric.solid, influences=INFLUENCES, device=device, **kwargs)
+    if method == "ours before":
+        return skin_weights(rig, character.mesh, geometric.solid, influences=INFLUENCES, device=device, **_BEFORE)
+    if method == "bone heat":
+        return bone_heat_weights(rig, character.mesh, geometric.solid, influences=INFLUENCES)
     if method == "nearest bone":
         return nearest_bone_weights(rig, character.mesh, influences=INFLUENCES)
     if method == "inverse distance":
@@ -358,6 +453,8 @@ class CharacterResult:
     end_to_end: dict[str, tuple[float, float, float]]
     joint_error: float  # mean fitted-joint distance [% of height]
     raw_error: float  # ours end to end, mean vertex distance without removing the per-frame offset [% of height]
+    hard_pose_count: int
+    seconds: dict[str, float]  # weights time of each method with the true joints [s] (first call, CPU)
 
 
 def evaluate(
@@ -368,22 +465,32 @@ def evaluate(
     voxel_size: float = VOXEL_SIZE,
     methods: tuple[str, ...] = METHODS,
     end_to_end: bool = True,
+    hard_poses: tuple[str, ...] = HARD_POSE_NAMES,
     device=None,
 ) -> CharacterResult:
-    """Vertex errors of every method against the character's own skin, on the same motion."""
+    """Vertex errors of every method against the character's own skin, on the same motion.
+
+    The true-joints table poses the character by the motion frames and the ``hard_poses``; the end
+    to end table by the motion frames only (retargeting needs a motion).
+    """
     logic = character_logic(character)
     frames = np.linspace(0, source.motion.frame_count - 1, frame_count).round().astype(np.int64)
     posed = cmu_pose(character, logic, source, frames)
-    reference = linear_blend(character.mesh.vertices, character.skin_indices, character.skin_weights, posed.skinning)
+    skinning = np.concatenate([posed.skinning, hard_pose_skinning(character, logic, hard_poses)])
+    pose_count = len(skinning)
+    reference = linear_blend(character.mesh.vertices, character.skin_indices, character.skin_weights, skinning)
     geometric = extract_skeleton(character.mesh, voxel_size=voxel_size, device=device)
 
     areas = vertex_areas(character.mesh.vertices, character.mesh.faces)
     exact = true_rig(logic, geometric, character)
-    isolated = {}
+    isolated, seconds = {}, {}
     for method in methods:
+        start = time.perf_counter()
         indices, weights = method_weights(method, exact, character, geometric, device=device)
-        deformed = linear_blend(character.mesh.vertices, indices, weights, posed.skinning)
+        seconds[method] = time.perf_counter() - start
+        deformed = linear_blend(character.mesh.vertices, indices, weights, skinning)
         isolated[method] = vertex_errors(reference, deformed, character.height, areas=areas)
+    reference = linear_blend(character.mesh.vertices, character.skin_indices, character.skin_weights, posed.skinning)
 
     fitted_errors = {}
     joint_error = raw_error = float("nan")
@@ -405,43 +512,152 @@ def evaluate(
             if method == "ours":
                 raw_error = vertex_errors(reference, deformed, character.height, areas=areas)[0]
     return CharacterResult(
-        character.name, len(character.mesh.vertices), len(frames), isolated, fitted_errors, joint_error, raw_error
+        character.name,
+        len(character.mesh.vertices),
+        pose_count,
+        isolated,
+        fitted_errors,
+        joint_error,
+        raw_error,
+        len(hard_poses),
+        seconds,
     )
 
 
+def hard_pose_skinning(character: Character, logic: LogicSkeleton, names: tuple[str, ...]) -> np.ndarray:
+    """True skinning matrices (P, J, 4, 4) of the named hard poses (end sites turn with their parent)."""
+    specs = {spec.name: spec for spec in HARD_POSES}
+    out = []
+    for name in names:
+        rotations, _ = hard_pose(character, specs[name])  # a whole-body turn changes no vertex error
+        full = np.empty((logic.joint_count, 3, 3))
+        full[: character.joint_count] = rotations
+        for j in range(character.joint_count, logic.joint_count):
+            full[j] = full[logic.parents[j]]
+        out.append(skinning_from_rotations(full[None], logic)[0])
+    return np.asarray(out).reshape(-1, logic.joint_count, 4, 4)
+
+
+_BEFORE = {"part_limit": False, "smoothing": 0.0, "rigid_head": False}
+
+
 def time_skin_weights(character: Character, *, voxel_size: float, repeat: int, device=None) -> dict[str, float]:
-    """Warm best-of-``repeat`` time [s] of :func:`skin_weights` with the fitted rig, and the grid's size."""
+    """Warm best-of-``repeat`` times [s] of :func:`skin_weights` (and of ``ours before``) with the fitted rig."""
     logic = character_logic(character)
     geometric = extract_skeleton(character.mesh, voxel_size=voxel_size, device=device)
     rig = fit_character(character, logic, geometric)
-    skin_weights(rig, character.mesh, geometric.solid, influences=INFLUENCES, device=device)  # compile / warm
-    best = float("inf")
-    for _ in range(repeat):
-        wp.synchronize_device(device)
-        start = time.perf_counter()
-        skin_weights(rig, character.mesh, geometric.solid, influences=INFLUENCES, device=device)
-        wp.synchronize_device(device)
-        best = min(best, time.perf_counter() - start)
+    times = {}
+    for key, options in (("seconds", {}), ("before", _BEFORE)):
+        skin_weights(rig, character.mesh, geometric.solid, influences=INFLUENCES, device=device, **options)  # warm
+        best = float("inf")
+        for _ in range(repeat):
+            wp.synchronize_device(device)
+            start = time.perf_counter()
+            skin_weights(rig, character.mesh, geometric.solid, influences=INFLUENCES, device=device, **options)
+            wp.synchronize_device(device)
+            best = min(best, time.perf_counter() - start)
+        times[key] = best
     return {
-        "seconds": best,
+        **times,
         "solid_voxels": float(geometric.solid.voxel_count),
         "grid": "x".join(str(n) for n in geometric.solid.shape),
     }
 
 
+def rigid_deviation(vertices: np.ndarray, indices: np.ndarray, weights: np.ndarray, skinning: np.ndarray) -> np.ndarray:
+    """Distance [mesh units] (F, V) of each skinned vertex from the best rigid motion of the set, per frame.
+
+    The rigid motion is the least-squares one (Kabsch) from the rest ``vertices`` (V, 3) onto the
+    linear-blend-skinned ones; a part that moves rigidly gives 0.
+    """
+    homogeneous = np.concatenate([vertices, np.ones((len(vertices), 1))], axis=1)
+    rest = vertices - vertices.mean(axis=0)
+    out = np.empty((len(skinning), len(vertices)))
+    for f, matrices in enumerate(skinning):
+        blended = np.einsum("vn,vnab->vab", weights.astype(np.float64), matrices[indices])
+        moved = np.einsum("vab,vb->va", blended[:, :3], homogeneous)
+        moved -= moved.mean(axis=0)
+        u, _, vt = np.linalg.svd(rest.T @ moved)
+        flip = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+        rotation = (u @ flip @ vt).T
+        out[f] = np.linalg.norm(moved - rest @ rotation.T, axis=1)
+    return out
+
+
+def cmu_head_check(character: Character, bvh: Path, *, stride: int = 8, device=None, **options) -> dict[str, float]:
+    """The head of ``character`` rigged by rigwarp with a CMU skeleton and moved by its motion.
+
+    Rigs with :func:`rigwarp.pipeline.rig` (automatic limbs), weights by :func:`skin_weights` with
+    ``options``, motion by :func:`retarget_motion` (every ``stride``-th frame). Head vertices are those
+    the character's own skin gives at least 0.5 (``head``) or 0.9 (``rigid``) of the head joint.
+
+    Returns:
+        ``arm_weighted``: head vertices with any weight on a joint of either arm (the subtree that
+        parts from the head chain towards each hand); ``max`` / ``mean``: deviation of the ``rigid``
+        head vertices from their best rigid motion over the frames [% of height]; ``head_max``: the
+        same over the ``head`` vertices (the neck's lower rim included).
+    """
+    from rigwarp.pipeline import rig as rig_mesh
+
+    fitted = rig_mesh(character.mesh, bvh, device=device)
+    indices, weights = skin_weights(
+        fitted, character.mesh, fitted.geometric.solid, influences=INFLUENCES, device=device, **options
+    )
+    parents = fitted.parents
+
+    def ancestors(joint: int) -> list[int]:
+        out = []
+        while joint >= 0:
+            out.append(int(joint))
+            joint = parents[joint]
+        return out
+
+    head_chain = ancestors(fitted.limb_joints["head"])
+    arms: set[int] = set()
+    for tag in ("left_hand", "right_hand"):
+        chain = ancestors(fitted.limb_joints[tag])
+        parting = next(k for k, j in enumerate(chain) if j in head_chain)
+        arm_root = chain[parting - 1]
+        arms |= {j for j in range(fitted.joint_count) if arm_root in ancestors(j)}
+    true_head = character.dense_weights()[:, major_joints(character)["head"]]
+    head = np.flatnonzero(true_head >= 0.5)
+    rigid = np.flatnonzero(true_head >= 0.9)
+    arm_weight = np.where(np.isin(indices, sorted(arms)), weights, 0.0).sum(axis=1)
+    animation = retarget_motion(fitted, stride=stride, up_axis=character.mesh.up_axis)
+    skinning = world_animation(animation, parents) @ np.linalg.inv(fitted.bind_transforms)[None]
+    vertices = character.mesh.vertices
+    rigid_dev = rigid_deviation(vertices[rigid], indices[rigid], weights[rigid], skinning) / character.height * 100
+    head_dev = rigid_deviation(vertices[head], indices[head], weights[head], skinning) / character.height * 100
+    return {
+        "arm_weighted": int((arm_weight[head] > 0).sum()),
+        "head_vertices": len(head),
+        "rigid_vertices": len(rigid),
+        "max": float(rigid_dev.max()),
+        "mean": float(rigid_dev.mean()),
+        "head_max": float(head_dev.max()),
+        "head_mean": float(head_dev.mean()),
+    }
+
+
 def _table(results: list[CharacterResult], which: str) -> str:
-    header = ["character", "vertices"]
-    for method in METHODS:
-        header += [f"{method} mean %", f"{method} p95 %", f"{method} area mean %"]
-    if which == "end_to_end":
+    """One row per character: ``mean / p95`` [% of height] of every method (and the weights times)."""
+    header = ["character", "vertices", "poses"] + [f"{method} mean / p95 %" for method in METHODS]
+    if which == "true_joints":
+        header += ["ours s", "bone heat s"]
+    else:
         header += ["ours mean, unaligned %", "joint error %"]
     rows = []
     for r in results:
         errors = getattr(r, which)
-        row = [r.name, r.vertex_count]
+        if not errors:
+            continue
+        row = [r.name, r.vertex_count, r.frames if which == "true_joints" else r.frames - r.hard_pose_count]
         for method in METHODS:
-            row += [round(v, 3) for v in errors.get(method, (float("nan"),) * 3)]
-        if which == "end_to_end":
+            mean, p95, _ = errors.get(method, (float("nan"),) * 3)
+            row.append(f"{mean:.3f} / {p95:.3f}")
+        if which == "true_joints":
+            row += [round(r.seconds.get("ours", float("nan")), 2), round(r.seconds.get("bone heat", float("nan")), 2)]
+        else:
             row += [round(r.raw_error, 3), round(r.joint_error, 3)]
         rows.append(row)
     return markdown_table(header, rows)
@@ -450,12 +666,9 @@ def _table(results: list[CharacterResult], which: str) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu", help="Warp device, e.g. cpu or cuda (default: %(default)s)")
-    parser.add_argument("--quick", action="store_true", help="3 frames, CesiumMan + Quaternius, one timing run")
+    parser.add_argument("--quick", action="store_true", help="CesiumMan + Quaternius, 3 frames, 2 hard poses")
     parser.add_argument("--repeat", type=int, default=3, help="timed skin_weights runs (default: %(default)s)")
     parser.add_argument("--data-dir", type=Path, default=None, help="shared data folder (default: ../shared/data)")
-    parser.add_argument(
-        "--falloffs", type=float, nargs="*", default=[], help="also measure ours at these falloff values (true joints)"
-    )
     parser.add_argument("--no-write", action="store_true", help="print only; leave BENCHMARKS.md alone")
     args = parser.parse_args(argv)
 
@@ -464,37 +677,31 @@ def main(argv: list[str] | None = None) -> None:
     device = wp.get_device(args.device)  # CUDA TIMING: run with --device cuda on a GPU machine
     data_dir = default_data_dir() if args.data_dir is None else args.data_dir
     source = load_skeleton(data_dir / CMU_BVH)
-    loaders = [load_cesiumman, load_quaternius] if args.quick else [load_makehuman, load_quaternius, load_cesiumman]
+    labels = ("cesiumman", "quaternius") if args.quick else QUALITY_CHARACTERS
     frame_count = 3 if args.quick else MOTION_FRAMES
+    poses = HARD_POSE_NAMES[:2] if args.quick else HARD_POSE_NAMES
 
     results = []
-    for loader in loaders:
-        character = loader(data_dir)
+    for label in labels:
+        character = load_quaternius(data_dir) if label == "quaternius" else ALL_CHARACTERS[label](data_dir)
         start = time.perf_counter()
-        result = evaluate(character, source, frame_count=frame_count, device=device)
+        try:
+            result = evaluate(
+                character,
+                source,
+                frame_count=frame_count,
+                end_to_end=label in END_TO_END_CHARACTERS,
+                hard_poses=poses,
+                device=device,
+            )
+        except (KeyError, IndexError, ValueError) as error:  # a rig the motion transfer cannot map
+            print(f"{label}: skipped ({type(error).__name__}: {error})")
+            continue
         results.append(result)
-        print(f"{character.name}: {time.perf_counter() - start:.1f} s")
+        print(f"{label}: {time.perf_counter() - start:.1f} s")
         for table in ("true_joints", "end_to_end"):
             for method, (mean, p95, area) in getattr(result, table).items():
                 print(f"  {table:11s} {method:17s} mean {mean:.3f}%  p95 {p95:.3f}%  area mean {area:.3f}%")
-        if args.falloffs:
-            logic = character_logic(character)
-            frames = np.linspace(0, source.motion.frame_count - 1, frame_count).round().astype(np.int64)
-            posed = cmu_pose(character, logic, source, frames)
-            reference = linear_blend(
-                character.mesh.vertices, character.skin_indices, character.skin_weights, posed.skinning
-            )
-            geometric = extract_skeleton(character.mesh, voxel_size=VOXEL_SIZE, device=device)
-            rig = true_rig(logic, geometric)
-            for falloff in args.falloffs:
-                indices, weights = method_weights("ours", rig, character, geometric, device=device, falloff=falloff)
-                mean, p95, area = vertex_errors(
-                    reference,
-                    linear_blend(character.mesh.vertices, indices, weights, posed.skinning),
-                    character.height,
-                    areas=vertex_areas(character.mesh.vertices, character.mesh.faces),
-                )
-                print(f"  falloff {falloff:.2f}: mean {mean:.3f}%  p95 {p95:.3f}%  area mean {area:.3f}%")
 
     makehuman = load_makehuman(data_dir)
     sizes = TIMING_SIZES[:1] if args.quick else TIMING_SIZES
@@ -509,6 +716,7 @@ def main(argv: list[str] | None = None) -> None:
                 int(timing["solid_voxels"]),
                 device.alias,
                 round(timing["seconds"], 3),
+                round(timing["before"], 3),
             ]
         )
         print(
@@ -516,11 +724,22 @@ def main(argv: list[str] | None = None) -> None:
             f"(grid {timing['grid']}, {int(timing['solid_voxels'])} solid voxels)"
         )
 
+    cesiumman = load_cesiumman(data_dir)
+    head = {
+        label: cmu_head_check(cesiumman, data_dir / CMU_BVH, stride=8, device=device, **options)
+        for label, options in (("ours", {}), ("ours before", _BEFORE))
+    }
+    head_rows = [
+        [label, h["arm_weighted"], h["head_vertices"], round(h["max"], 3), round(h["mean"], 4), round(h["head_max"], 3)]
+        for label, h in head.items()
+    ]
+    print(head)
     text = "\n\n".join(
         [
             f"Machine: {machine_description(device.alias)}.",
             "Vertex distance between the character's own skinning and each method's, over "
-            f"{frame_count} frames of CMU 01_01 (rest-corrected world rotations of the major joints), "
+            f"{frame_count} frames of CMU 01_01 (rest-corrected world rotations of the major joints) and the "
+            f"hard poses {', '.join(poses)} (true joints only), "
             f"as % of the character's height; voxel size {VOXEL_SIZE * 100:.2f} %, {INFLUENCES} influences. "
             "Generated by `python benchmarks/bench_skin.py`" + (" --quick" if args.quick else "") + ".",
             "**True joints** (every method bound at the true joints, same true skinning matrices: only the "
@@ -528,8 +747,15 @@ def main(argv: list[str] | None = None) -> None:
             _table(results, "true_joints"),
             "**End to end** (rigwarp's fitted joints and weights, retargeted motion, against the reference):",
             _table(results, "end_to_end"),
+            "**CesiumMan's head** (rigged by `rigwarp.pipeline.rig` with the CMU 01_01 skeleton, automatic limbs, "
+            "every 8th frame of the clip; head vertices: the character's own head weight >= 0.5, rigid ones >= 0.9; "
+            "deviation from the best rigid motion of the rigid head vertices, % of the height):",
+            markdown_table(
+                ["weights", "head vertices on an arm joint", "head vertices", "max %", "mean %", "max % (>= 0.5)"],
+                head_rows,
+            ),
             f"**skin_weights time** (MakeHuman body, 26,756 triangles, fitted rig, warm, best of {repeat}):",
-            markdown_table(["voxel size", "grid", "solid voxels", "device", "seconds"], timings),
+            markdown_table(["voxel size", "grid", "solid voxels", "device", "seconds", "ours before s"], timings),
         ]
     )
     print(text)

@@ -173,6 +173,13 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
     if result.animation is not None:
         count = result.animation.frame_count
         say(f"motion: {count} frame{'s' if count != 1 else ''} at {result.animation.frames_per_second:.4g} fps")
+    if result.path is not None and args.skinning == "dqs":
+        if str(result.path).lower().endswith((".glb", ".gltf")):
+            warnings.warn("glTF has no dual-quaternion skinning; the file uses linear blend skinning", stacklevel=1)
+        else:
+            from .usdskel import set_skinning_method
+
+            set_skinning_method(result.path, "dualQuaternion")
     if result.path is not None:
         say(f"wrote {result.path}")
     if args.preview:
@@ -295,6 +302,12 @@ def _add_rig_options(p: argparse.ArgumentParser) -> None:
         help="up axis of the skeleton file's motion (default: detected for BVH, a warning names a Z-up one)",
     )
     p.add_argument("--influences", type=int, default=4, help="joints per vertex in the skin weights")
+    p.add_argument(
+        "--skinning",
+        choices=("lbs", "dqs"),
+        default="lbs",
+        help="skinning the USD file asks for: linear blend or dual quaternion (glTF has only linear; default: lbs)",
+    )
     p.add_argument("--frames", default=None, metavar="FIRST:STOP", help="source frames to retarget (stop exclusive)")
     p.add_argument("--stride", type=int, default=1, help="retarget every N-th source frame")
     p.add_argument("--no-motion", action="store_true", help="write the rig without the file's motion")

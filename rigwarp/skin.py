@@ -36,6 +36,23 @@ Method of :func:`skin_weights`:
    0.5%, 0.75%, 1%, 1.5% and 2% that beat both baselines on every measure (mean, 95th percentile,
    area-weighted mean) on all three characters.
 
+5. Body parts (``part_limit``): a first pass with one influence gives each voxel its nearest bone
+   (its part); in the second a bone spreads only through its own part and its skeleton neighbours'
+   (parent and child bones), so the right thigh's bone never crosses into the touching left thigh,
+   nor a shoulder's into the head. The same limit holds after smoothing.
+6. Rigid head (``rigid_head``, where ``rig.limb_joints`` names the head): where the solid narrows to a
+   neck whose inscribed radius is at most half the head's, the head beyond it follows the head joint
+   alone, blended in over one neck radius (:func:`_rigid_head_core`).
+7. Smoothing (``smoothing``): one implicit heat step on the mesh surface (cotangent Laplacian)
+   blurs the edges where parts meet; shares below 1e-3 of a vertex's strongest are dropped, the N
+   strongest kept and renormalised.
+
+On the ground-truth characters with their true joints (``benchmarks/bench_skin.py``) steps 5-7
+lower MakeHuman's mean vertex error from 0.24 % to 0.12 % of the height (p95 1.35 % to 0.57 %) and
+CesiumMan's from 0.23 % to 0.20 %; the other characters move by under 0.01 %. Smoothing widths of
+1 % and 2 % of the extent were compared on MakeHuman, Quaternius and CesiumMan: 1 % gave lower means
+on two of them, 2 % lower p95 on two; 2 % is the default (p95 is where the parts' seams show).
+
 Because distances travel inside the body, a hand resting near a thigh does not pull the thigh.
 A vertex that reaches no bone (its piece of solid holds none, or the grid is empty) falls back to its
 Euclidean-nearest bone, weight 1.
@@ -135,6 +152,9 @@ def skin_weights(
         influences: Joints per vertex N, >= 1.
         falloff: Blend width as a fraction of the mesh's extent, > 0: a bone that is ``falloff * extent``
             farther than the nearest one weighs ``1/e`` of it before normalising.
+        part_limit: Keep each bone to its own body part and its skeleton neighbours' (step 5).
+        smoothing: Width of the surface smoothing as a fraction of the mesh's extent, >= 0 (0: none).
+        rigid_head: Bind the head rigidly beyond a neck where the solid narrows to one (step 6).
         occupancy_device: The same solid already on the device (e.g. from
             :func:`rigwarp.voxelize.voxelize_mesh_device`), shape ``grid.shape``, uint8; when given,
             ``grid.occupancy`` is not read (only its shape, origin and voxel size) and nothing of
@@ -150,6 +170,8 @@ def skin_weights(
             times the bone count is too large to index.
     """
     _check_influences(influences)
+    if not (isinstance(smoothing, (int, float)) and 0.0 <= smoothing < np.inf):
+        raise InputError(f"smoothing must be a width >= 0 (fraction of the model's size), got {smoothing!r}")
     if not (isinstance(falloff, (int, float)) and 0.0 < falloff < np.inf):
         raise InputError(f"falloff must be a positive blend width (fraction of the model's size), got {falloff!r}")
     vertices = _check_inputs(rig, mesh)
@@ -757,7 +779,9 @@ def _smooth_on_surface(
               np.where(weights > 0, weights, 0.0).reshape(-1))
     laplacian, mass = _cotangent_laplacian(vertices, faces)
     system = scipy.sparse.diags(mass) + (0.5 * width * width) * laplacian
-    smoothed = scipy.sparse.linalg.splu(system.tocsc()).solve(mass[:, None] * dense)
+    # The system is symmetric positive definite: a symmetric fill-reducing ordering keeps the factor sparse.
+    factor = scipy.sparse.linalg.splu(system.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    smoothed = factor.solve(mass[:, None] * dense)
     # Diffusion reaches every vertex of a connected surface, with exponentially small weights far
     # away; below _PRUNE_WEIGHT a joint moves the vertex by under a thousandth of its own motion, so
     # it is dropped rather than left as a faint pull from across the body (a head vertex on an arm).

@@ -52,6 +52,7 @@ __all__ = [
     "USD_SUFFIXES",
     "add_skeleton_debug_prims",
     "joint_paths",
+    "set_skinning_method",
     "write_inspect_stage",
     "write_usd",
 ]
@@ -484,6 +485,40 @@ def write_usd(
             )
 
     return _save_atomically(stage, target)
+
+
+SKINNING_METHODS = ("classicLinear", "dualQuaternion")
+"""Values of UsdSkel's ``skel:skinningMethod`` (``UsdSkel.BindingAPI``)."""
+
+
+def set_skinning_method(path: str | os.PathLike, method: str) -> int:
+    """Author ``skel:skinningMethod`` on every skinned mesh of a written UsdSkel file, in place.
+
+    ``"dualQuaternion"`` asks UsdSkel (and DCCs that read it) for dual-quaternion skinning, which
+    keeps a twisting joint's volume where linear blending collapses it ("candy wrapper").
+
+    Args:
+        path: A ``.usda`` / ``.usdc`` / ``.usd`` file written by :func:`write_usd`.
+        method: One of :data:`SKINNING_METHODS`.
+
+    Returns:
+        The number of meshes changed.
+
+    Raises:
+        InputError: If ``method`` is unknown or the file cannot be opened.
+    """
+    if method not in SKINNING_METHODS:
+        raise InputError(f"skinning method must be one of {', '.join(SKINNING_METHODS)}, got {method!r}")
+    stage = Usd.Stage.Open(str(path))
+    if stage is None:
+        raise InputError(f"{path}: cannot open the USD file to set its skinning method")
+    count = 0
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.Mesh) and prim.HasAPI(UsdSkel.BindingAPI):
+            UsdSkel.BindingAPI(prim).CreateSkinningMethodAttr().Set(method)
+            count += 1
+    stage.GetRootLayer().Save()
+    return count
 
 
 def _define_animation(

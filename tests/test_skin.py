@@ -395,3 +395,85 @@ def test_solid_voxels_of_gathers_the_listed_grid_indices(device):
     ids = rng.integers(0, len(listed), size=40)
     np.testing.assert_array_equal(_solid_voxels_of(ids, solid_ijk, device), listed[ids])
     assert _solid_voxels_of(np.zeros(0, np.int64), solid_ijk, device).shape == (0, 3)
+
+
+@pytest.fixture(scope="module")
+def touching_case():
+    """Two parallel capsules that touch along their length (like thighs), one bone each off a common root."""
+    left, right = capsule_along_z(x=-0.95), capsule_along_z(x=0.95)
+    parts = trimesh.util.concatenate([left, right])
+    mesh = as_mesh(parts.vertices, parts.faces)
+    # joint0 (above, between them) drives the two short links; joint1 the left capsule, joint2 the right.
+    rig = make_rig([[0, 0, 4.5], [-0.95, 0, 4], [0.95, 0, 4], [-0.95, 0, -4], [0.95, 0, -4]], [-1, 0, 0, 1, 2])
+    return rig, mesh, voxelize(mesh, 0.25)
+
+
+def test_part_limit_keeps_a_bone_out_of_a_touching_limb(touching_case):
+    """Give the left capsule's outer half no weight of the right bone with the part limit, some without it."""
+    rig, mesh, grid = touching_case
+    # Below the top, where the root's part (which both bones may cross) lies.
+    outer_left = (mesh.vertices[:, 0] < -1.0) & (mesh.vertices[:, 2] < 3.0)
+    limited = skin_weights(rig, mesh, grid, smoothing=0.0, device="cpu")
+    free = skin_weights(rig, mesh, grid, smoothing=0.0, part_limit=False, device="cpu")
+    assert joint_weight(*limited, 2)[outer_left].max() == 0.0
+    assert joint_weight(*free, 2)[outer_left].max() > 0.0
+    smoothed = skin_weights(rig, mesh, grid, device="cpu")
+    check_rows(*smoothed, len(mesh.vertices), 4, rig.joint_count)
+    assert joint_weight(*smoothed, 2)[outer_left].max() == 0.0
+
+
+def test_smoothing_blends_the_joint_between_two_bones(chain_case):
+    """Widen the band where the chain's two bones share weight when smoothing over the surface."""
+    rig, _, grid = chain_case
+    vertices, faces = trimesh.remesh.subdivide_to_size(capsule_along_z().vertices, capsule_along_z().faces, 0.3)
+    mesh = as_mesh(vertices, faces)  # the capsule's side has vertices only at its ends otherwise
+    sharp = skin_weights(rig, mesh, grid, smoothing=0.0, device="cpu")
+    smooth = skin_weights(rig, mesh, grid, smoothing=0.05, device="cpu")
+    check_rows(*smooth, len(mesh.vertices), 4, rig.joint_count)
+
+    def blended(rows):
+        w = joint_weight(*rows, 0)
+        return int(((w > 0.05) & (w < 0.95)).sum())
+
+    assert blended(smooth) > blended(sharp)
+
+
+def test_rigid_head_core_on_a_knob(device):
+    """Bind a ball on a thin stalk wholly to the head joint, beyond a band at the neck."""
+    torso = trimesh.creation.box(extents=[4.0, 2.0, 6.0])
+    neck = trimesh.creation.cylinder(radius=0.5, height=2.0)
+    neck.apply_translation([0, 0, 3.9])
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=2.0)
+    ball.apply_translation([0, 0, 6.5])
+    union = trimesh.boolean.union([torso, neck, ball]) if trimesh.boolean.engines_available else None
+    parts = union if union is not None else trimesh.util.concatenate([torso, neck, ball])
+    mesh = as_mesh(parts.vertices, parts.faces)
+    # hips 0 -> chest 1 -> neck 2 -> head 3 -> head end 4; chest -> left 5 / right 6 hands (short stubs).
+    rig = make_rig(
+        [[0, 0, -2], [0, 0, 2], [0, 0, 3.2], [0, 0, 5.0], [0, 0, 8.0], [1.5, 0, 2.2], [-1.5, 0, 2.2]],
+        [-1, 0, 1, 2, 3, 1, 1],
+    )
+    rig.limb_joints = {"head": 3, "left_hand": 5, "right_hand": 6}
+    grid = voxelize(mesh, 0.2)
+    indices, weights = skin_weights(rig, mesh, grid, device=device)
+    check_rows(indices, weights, len(mesh.vertices), 4, rig.joint_count)
+    top_of_ball = mesh.vertices[:, 2] > 5.5
+    np.testing.assert_allclose(joint_weight(indices, weights, 3)[top_of_ball], 1.0, atol=1e-6)
+    plain = skin_weights(rig, mesh, grid, rigid_head=False, device=device)
+    assert joint_weight(*plain, 3)[top_of_ball].min() < joint_weight(indices, weights, 3)[top_of_ball].min()
+
+
+def test_usd_skinning_method_is_authored(chain_case, tmp_path):
+    """Write skel:skinningMethod = dualQuaternion on the skinned mesh of a written stage."""
+    from pxr import Usd, UsdSkel
+
+    from rigwarp.usdskel import set_skinning_method, write_usd
+
+    rig, mesh, grid = chain_case
+    path = write_usd(tmp_path / "chain.usda", rig, mesh, weights=skin_weights(rig, mesh, grid, device="cpu"))
+    assert set_skinning_method(path, "dualQuaternion") == 1
+    stage = Usd.Stage.Open(str(path))
+    meshes = [p for p in stage.Traverse() if p.HasAPI(UsdSkel.BindingAPI) and p.GetTypeName() == "Mesh"]
+    assert UsdSkel.BindingAPI(meshes[0]).GetSkinningMethodAttr().Get() == "dualQuaternion"
+    with pytest.raises(InputError, match="skinning method"):
+        set_skinning_method(path, "spline")

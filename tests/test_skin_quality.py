@@ -69,3 +69,14 @@ def test_skin_weights_beat_nearest_bone_on_cesiumman(cesium_result):
     """Give a lower mean vertex error with geodesic weights than with nearest-bone rigid weights."""
     errors = cesium_result.true_joints
     assert errors["ours"][0] < errors["nearest bone"][0]
+
+
+def test_cesiumman_head_moves_rigidly_with_the_cmu_skeleton(cesium_inputs):
+    """Keep CesiumMan's head off the arm joints and within 0.3 % of the height of a rigid motion over CMU 01_01."""
+    from benchmarks.bench_skin import cmu_head_check
+    from tests.conftest import SHARED_DATA
+
+    character, _ = cesium_inputs
+    check = cmu_head_check(character, SHARED_DATA / CMU_BVH, stride=16, device="cpu")
+    assert check["arm_weighted"] == 0, check
+    assert check["max"] <= 0.3, check
