@@ -115,6 +115,8 @@ def relax_frontier_kernel(
     next_stamp: int,
     owner: wp.array[wp.int32],
     reach: wp.array[wp.uint8],
+    owner_distance: wp.array[wp.int32],
+    excess_cutoff: int,
     distance: wp.array[wp.int32],
     stamp: wp.array[wp.int32],
     next_frontier: wp.array[wp.int32],
@@ -133,12 +135,21 @@ def relax_frontier_kernel(
     ``reach`` (B * B,) which owners' voxels each bone may cross (itself and its neighbours in the
     skeleton): a bone spreads through its own part and its neighbours', never across a touching
     part of another limb. An all-ones ``reach`` with ``owner`` all 0 restricts nothing.
+
+    Excess: with ``excess_cutoff >= 0`` a pair farther than ``excess_cutoff`` beyond its voxel's
+    nearest bone (``owner_distance`` (S,), exact from the first pass) is not propagated either: such
+    a bone weighs next to nothing there (the caller derives the cutoff from the falloff), and so it
+    spreads a few voxels into a neighbouring part instead of through all of it. The pairs within
+    the cutoff keep the distances the rule lets them reach, whatever the thread order.
     """
     tid = wp.tid()
     pair = frontier[tid]
     s = pair // bone_count
     b = pair - s * bone_count
     d = distance[pair]
+    if excess_cutoff >= 0:
+        if d - owner_distance[s] > excess_cutoff:
+            return
     row = s * bone_count
     nearer = wp.int32(0)
     for c in range(bone_count):
@@ -264,6 +275,47 @@ def seed_distances_kernel(
     pair = pairs[tid]
     distance[pair] = values[tid]
     stamp[pair] = 1
+
+
+@wp.kernel
+def seed_owner_pairs_kernel(
+    owner: wp.array[wp.int32],
+    owner_distance: wp.array[wp.int32],
+    solid_ijk: wp.array[wp.vec3i],
+    voxel_index: wp.array3d[wp.int32],
+    bone_count: int,
+    reach: wp.array[wp.uint8],
+    distance: wp.array[wp.int32],
+    stamp: wp.array[wp.int32],
+    frontier: wp.array[wp.int32],
+    count: wp.array[wp.int32],
+):
+    """Start the part-limited relaxation from the first pass: each voxel's distance to its own bone.
+
+    ``owner_distance`` (S,) is the first pass's distance of voxel ``s`` to its nearest bone
+    ``owner[s]``; the shortest path to it runs through voxels of that bone's own part (any voxel on
+    it that another bone owned would make that bone nearer at ``s`` too), so the part-limited pass
+    would find the same value: it is written as final. Only voxels with a neighbour of another part
+    that the bone may enter can lower anything, so only their pairs join the frontier (once:
+    ``stamp`` marks wave 1, as the seeds' do). Launch with ``dim=S`` after ``seed_distances_kernel``.
+    """
+    s = wp.tid()
+    b = owner[s]
+    d = owner_distance[s]
+    if d >= _INFINITY:
+        return
+    pair = s * bone_count + b
+    wp.atomic_min(distance, pair, d)
+    ijk = solid_ijk[s]
+    for di in range(-1, 2):
+        for dj in range(-1, 2):
+            for dk in range(-1, 2):
+                t = voxel_id_at(voxel_index, ijk[0] + di, ijk[1] + dj, ijk[2] + dk)
+                if t >= 0 and owner[t] != b:
+                    if reach[b * bone_count + owner[t]] != wp.uint8(0):
+                        if wp.atomic_max(stamp, pair, 1) < 1:
+                            frontier[wp.atomic_add(count, 0, 1)] = pair
+                        return
 
 
 @wp.func

@@ -103,11 +103,14 @@ _MIN_DISTANCE_VOXELS = 1e-3  # distances are clamped to this [voxel edges] so we
 # voxelization) take their nearest solid voxel's weights instead of an ever flatter blend.
 _MAX_OFFSET_VOXELS = 0.5 * math.sqrt(3.0)
 _PRUNE_WEIGHT = 1e-3  # smoothed weights below this share of a vertex's strongest are dropped
-_POINT_CHUNK = 1 << 16
+# Below this share of the nearest bone's weight a bone is not spread further in the part-limited pass:
+# a tenth of _PRUNE_WEIGHT, so the smoothing, which spreads weight, sees the same shares above it.
+_NEGLIGIBLE_WEIGHT = 1e-4
+_POINT_CHUNK = 1 << 16  # vertices per chunk in the Euclidean point-to-segment distances
 # A head is a rigid knob on a stalk where the narrowest section of its chain is at most this share of
 # the thickness (inscribed radius) on both sides of it (CesiumMan's helmet on its neck: 0.3); a
 # human neck is ~0.7 of the head's, and there the geodesic weights are left as they are.
-_NECK_RATIO = 0.5  # vertices per chunk in the Euclidean point-to-segment distances
+_NECK_RATIO = 0.5
 
 
 def bone_segments(rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -209,13 +212,17 @@ def skin_weights(
         seg_starts, seg_ends, bone_of_segment, bone_count, shape, voxel_index_wp, solid_ijk_wp, max_radius, device
     )
 
-    owner = reach = None
+    width = falloff * _extent(mesh, vertices) / voxel_length  # [voxels]
+    # A bone farther than this beyond a voxel's nearest weighs under _NEGLIGIBLE_WEIGHT of it there,
+    # whatever the two vertices' offsets (each at most _MAX_OFFSET_VOXELS): it need not spread on.
+    excess_cutoff = int(math.ceil((width * math.log(1.0 / _NEGLIGIBLE_WEIGHT) + 2 * _MAX_OFFSET_VOXELS) * _kernels.DISTANCE_SCALE))
+    owner = reach = owner_distance = None
     if (part_limit or rigid_head) and bone_count > 1:
         # First pass: each voxel's nearest bone (its body part); the second keeps bones to their parts.
         nearest = _geodesic_distances(
             seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, 1, device
         )
-        owner = _voxel_owners(nearest, solid_count, bone_count, device)
+        owner, owner_distance = _voxel_owners(nearest, solid_count, bone_count, device)
         del nearest
         if part_limit:
             reach = _bone_reach(rig, bone_joint)
@@ -230,6 +237,8 @@ def skin_weights(
         device,
         owner=owner if reach is not None else None,
         reach=reach,
+        owner_distance=owner_distance if reach is not None else None,
+        excess_cutoff=excess_cutoff,
     )
 
     grid_vertices = wp.array((vertices - origin) / voxel_length, dtype=wp.vec3d, device=device)
@@ -245,7 +254,6 @@ def skin_weights(
     )
     indices_wp = wp.empty((vertex_count, influences), dtype=wp.int32, device=device)
     weights_wp = wp.empty((vertex_count, influences), dtype=wp.float32, device=device)
-    width = falloff * _extent(mesh, vertices) / voxel_length  # [voxels]
     wp.launch(
         _kernels.blend_weights_kernel,
         dim=vertex_count,
@@ -576,11 +584,16 @@ def _geodesic_distances(
     *,
     owner: wp.array | None = None,
     reach: np.ndarray | None = None,
+    owner_distance: wp.array | None = None,
+    excess_cutoff: int = -1,
 ) -> wp.array:
     """Relax distances from the seeds through the solid; returns ``distance`` (S * B,) int32 on ``device``.
 
     ``owner`` (S,) int32 and ``reach`` (B, B) bool limit each bone to the parts it may cross
-    (``relax_frontier_kernel``); ``None`` for no limit.
+    (``relax_frontier_kernel``); ``None`` for no limit. ``owner_distance`` (S,) int32, the first
+    pass's distance of each voxel to its owner, starts the limited pass where the first left off
+    (``seed_owner_pairs_kernel``): only the spreading into neighbouring parts is left to relax, and
+    with ``excess_cutoff`` [fixed point] only as far as a bone can still weigh.
     """
     if owner is None:
         owner = wp.zeros(len(solid_ijk_wp), dtype=wp.int32, device=device)
@@ -602,13 +615,34 @@ def _geodesic_distances(
         wp.copy(frontier, seeds)
     next_count = wp.zeros(1, dtype=wp.int32, device=device)
     count = len(seed_pairs)
+    if owner_distance is not None:
+        next_count.fill_(count)
+        wp.launch(
+            _kernels.seed_owner_pairs_kernel,
+            dim=len(solid_ijk_wp),
+            inputs=[owner, owner_distance, solid_ijk_wp, voxel_index_wp, bone_count, reach_wp],
+            outputs=[distance, stamp, frontier, next_count],
+            device=device,
+        )
+        count = int(next_count.numpy()[0])  # (synchronization point!)
     wave = 1
     while count > 0:
         next_count.zero_()
         wp.launch(
             _kernels.relax_frontier_kernel,
             dim=count,
-            inputs=[frontier, solid_ijk_wp, voxel_index_wp, bone_count, influences, wave + 1, owner, reach_wp],
+            inputs=[
+                frontier,
+                solid_ijk_wp,
+                voxel_index_wp,
+                bone_count,
+                influences,
+                wave + 1,
+                owner,
+                reach_wp,
+                owner_distance if owner_distance is not None else owner,
+                excess_cutoff if owner_distance is not None else -1,
+            ],
             outputs=[distance, stamp, next_frontier, next_count],
             device=device,
         )
@@ -618,8 +652,8 @@ def _geodesic_distances(
     return distance
 
 
-def _voxel_owners(distance: wp.array, solid_count: int, bone_count: int, device) -> wp.array:
-    """Nearest bone (S,) int32 of every solid voxel (lowest bone on ties; 0 where none reached)."""
+def _voxel_owners(distance: wp.array, solid_count: int, bone_count: int, device) -> tuple[wp.array, wp.array]:
+    """Nearest bone (S,) int32 of every solid voxel (lowest bone on ties; 0 where none reached) and its distance (S,)."""
     voxels = wp.array(np.arange(solid_count, dtype=np.int32), dtype=wp.int32, device=device)
     bones = wp.empty((solid_count, 1), dtype=wp.int32, device=device)
     bone_distance = wp.empty((solid_count, 1), dtype=wp.int32, device=device)
@@ -631,7 +665,7 @@ def _voxel_owners(distance: wp.array, solid_count: int, bone_count: int, device)
         device=device,
     )
     owner = np.maximum(bones.numpy()[:, 0], 0)
-    return wp.array(owner, dtype=wp.int32, device=device)
+    return wp.array(owner, dtype=wp.int32, device=device), bone_distance.reshape((solid_count,))
 
 
 def _bone_reach(rig: Rig, bone_joint: np.ndarray) -> np.ndarray:
