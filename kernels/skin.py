@@ -106,6 +106,43 @@ def nearest_solid_voxel_kernel(
 
 
 @wp.kernel
+def inscribed_radius_kernel(
+    cells: wp.array[wp.vec3i],
+    voxel_index: wp.array3d[wp.int32],
+    max_radius: int,
+    radius: wp.array[wp.float64],
+):
+    """Distance [voxels] from each cell to the nearest voxel outside the solid, between voxel centres.
+
+    What a Euclidean distance transform of the solid gives at the cell (0 outside the solid), found by
+    searching cube shells around it as :func:`nearest_solid_voxel_kernel` does, so only the cells asked
+    for cost anything. Cells outside the grid count as outside the solid; ``max_radius`` if none is
+    nearer.
+    """
+    tid = wp.tid()
+    c = cells[tid]
+    if voxel_id_at(voxel_index, c[0], c[1], c[2]) < 0:
+        radius[tid] = wp.float64(0.0)
+        return
+    best_d2 = max_radius * max_radius
+    for r in range(1, max_radius + 1):
+        if best_d2 <= r * r:
+            break
+        for di in range(-r, r + 1):
+            for dj in range(-r, r + 1):
+                on_face = wp.abs(di) == r or wp.abs(dj) == r
+                dk = -r
+                while dk <= r:
+                    if voxel_id_at(voxel_index, c[0] + di, c[1] + dj, c[2] + dk) < 0:
+                        best_d2 = wp.min(best_d2, di * di + dj * dj + dk * dk)
+                    if on_face or dk == r:
+                        dk += 1
+                    else:
+                        dk = r
+    radius[tid] = wp.sqrt(wp.float64(best_d2))
+
+
+@wp.kernel
 def relax_frontier_kernel(
     frontier: wp.array[wp.int32],
     solid_ijk: wp.array[wp.vec3i],

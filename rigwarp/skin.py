@@ -867,8 +867,8 @@ def _rigid_head_core(
     """The head's rigid part where the solid narrows to a neck: (vertex share in the part (V,), head joint).
 
     The chain from the root through the head joint (``rig.limb_joints["head"]``) to its leaf is
-    sampled every half voxel, with the inscribed radius (Euclidean distance transform of the solid,
-    in a box around the chain's upper half) at each sample. The neck is the thinnest sample whose
+    sampled every half voxel, with the inscribed radius (the solid's Euclidean distance transform,
+    found at the samples alone: :func:`_inscribed_radii`) at each sample. The neck is the thinnest sample whose
     radius is at most :data:`_NECK_RATIO` of the thickest on either side of it; none such, no core.
     The part is the piece of solid beyond the plane through the neck, normal to the chain, that holds
     the thickest sample beyond it, within 1.5 of that radius of the chain. A vertex's share rises from 0
@@ -923,11 +923,9 @@ def _rigid_head_core(
     solid = ids_in_box >= 0
     if not solid.any():
         return None
-    radius = scipy.ndimage.distance_transform_edt(solid)
+    # The inscribed radius at the samples only (not a distance transform of the whole box).
     cells = np.floor(samples).astype(int) - lo
-    inside = np.all((cells >= 0) & (cells < solid.shape), axis=1)
-    r = np.zeros(len(samples))
-    r[inside] = radius[tuple(cells[inside].T)]
+    r = _inscribed_radii(cells + lo, voxel_index_wp, max(shape), device)
     after = np.maximum.accumulate(r[::-1])[::-1]
     # Only the head's side counts: a torso may be no thicker than its neck (CesiumMan's is flat).
     narrow = r <= _NECK_RATIO * after
@@ -967,6 +965,20 @@ def _rigid_head_core(
     vertex_height = ((vertices - origin) / voxel_length - samples[neck]) @ tangent
     share = np.where(in_part, np.clip(vertex_height / max(neck_radius, 1.0), 0.0, 1.0), 0.0)
     return share, driver
+
+
+def _inscribed_radii(cells: np.ndarray, voxel_index_wp: wp.array, max_radius: int, device) -> np.ndarray:
+    """Distance [voxels] (P,) float64 from grid cells (P, 3) to the nearest voxel outside the solid; 0 outside it."""
+    radius = wp.empty(len(cells), dtype=wp.float64, device=device)
+    clipped = np.clip(cells, -1, np.iinfo(np.int32).max).astype(np.int32)
+    wp.launch(
+        _kernels.inscribed_radius_kernel,
+        dim=len(cells),
+        inputs=[wp.array(clipped, dtype=wp.vec3i, device=device), voxel_index_wp, int(max_radius)],
+        outputs=[radius],
+        device=device,
+    )
+    return radius.numpy()
 
 
 def _point_polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
