@@ -204,10 +204,15 @@ def _is_below(parents: np.ndarray, joint: int, ancestor: int) -> bool:
     return False
 
 
-def _tag_joints(names_of) -> dict[str, int]:
-    """Major-joint tags plus ``*_toe`` (the ankle's first child) -> joint index, for a character or skeleton."""
+def _tag_joints(names_of, parents: np.ndarray | None = None) -> dict[str, int]:
+    """Major-joint tags plus ``*_toe`` (the ankle's first child) -> joint index, for a character or skeleton.
+
+    ``parents`` (default: ``names_of.parents``) may be the character's logic skeleton's, whose End
+    Sites stand in for a toe where the foot has no toe joint (Spacesuit, Witch, Zombie Chubby: the
+    ankle is a leaf, and its End Site lies at the toe tip, see :func:`character_logic`).
+    """
     tags = major_joints(names_of)
-    parents = np.asarray(names_of.parents)
+    parents = np.asarray(names_of.parents if parents is None else parents)
     for side in ("left", "right"):
         tags[f"{side}_toe"] = int(np.flatnonzero(parents == tags[f"{side}_ankle"])[0])
     return tags
@@ -215,7 +220,7 @@ def _tag_joints(names_of) -> dict[str, int]:
 
 def cmu_pose(character: Character, logic: LogicSkeleton, source: LogicSkeleton, frames: np.ndarray) -> Posed:
     """The source's world rotations, rest-corrected, on the character's logic skeleton (module docstring)."""
-    target_tags = _tag_joints(character)
+    target_tags = _tag_joints(character, logic.parents)
     source_tags = _tag_joints(source)
     source_rest = source.world_rest_transforms()[:, :3, 3]
     target_rest = logic.world_rest_transforms()[:, :3, 3]
@@ -524,6 +529,129 @@ def evaluate(
     )
 
 
+def dual_quaternion_blend(
+    vertices: np.ndarray, indices: np.ndarray, weights: np.ndarray, skinning: np.ndarray
+) -> np.ndarray:
+    """Dual-quaternion skinning (Kavan et al. 2007) of rest vertices (V, 3); (F, J, 4, 4) rigid -> (F, V, 3).
+
+    Each skinning matrix becomes a unit dual quaternion; a vertex blends its joints' ones by weight,
+    each turned into the hemisphere of its strongest joint's (q and -q are the same rotation),
+    normalises the blend and applies it: a rigid motion per vertex, so a twist turns the skin
+    about the bone instead of pulling it towards the axis as linear blending does.
+    """
+    from rigwarp.transforms import quaternions
+
+    out = np.empty((len(skinning), len(vertices), 3))
+    for f, matrices in enumerate(skinning):
+        real = quaternions(matrices[:, :3, :3])  # (J, 4) x, y, z, w
+        t = matrices[:, :3, 3]
+        # Dual part 0.5 * (t, 0) * real (Hamilton product, scalar last).
+        tq = np.concatenate([t, np.zeros((len(t), 1))], axis=1)
+        dual = 0.5 * _quaternion_product(tq, real)
+        qr, qd = real[indices], dual[indices]  # (V, N, 4)
+        sign = np.sign(np.einsum("vnk,vk->vn", qr, qr[:, 0]))
+        sign[sign == 0] = 1.0
+        w = weights.astype(np.float64) * sign
+        br = np.einsum("vn,vnk->vk", w, qr)
+        bd = np.einsum("vn,vnk->vk", w, qd)
+        norm = np.linalg.norm(br, axis=1, keepdims=True)
+        br, bd = br / norm, bd / norm
+        conjugate = br * np.array([-1.0, -1.0, -1.0, 1.0])
+        translation = 2.0 * _quaternion_product(bd, conjugate)[:, :3]
+        rotation = Rotation.from_quat(br).as_matrix()
+        out[f] = np.einsum("vab,vb->va", rotation, vertices) + translation
+    return out
+
+
+def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions (..., 4), scalar last."""
+    av, aw = a[..., :3], a[..., 3:]
+    bv, bw = b[..., :3], b[..., 3:]
+    return np.concatenate([aw * bv + bw * av + np.cross(av, bv), aw * bw - np.sum(av * bv, axis=-1, keepdims=True)], axis=-1)
+
+
+def twist_tube(length: float = 8.0, radius: float = 1.0, *, rings: int = 81, sides: int = 32):
+    """A closed tube along z (flat caps), ``rings`` rings from ``-length/2`` to ``length/2``: (vertices, faces)."""
+    z = np.linspace(-0.5 * length, 0.5 * length, rings)
+    angle = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
+    ring = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
+    vertices = np.concatenate(
+        [np.column_stack([np.tile(ring, (rings, 1)), np.repeat(z, sides)]), [[0.0, 0.0, z[0]], [0.0, 0.0, z[-1]]]]
+    )
+    faces = []
+    for r in range(rings - 1):
+        for k in range(sides):
+            a, b = r * sides + k, r * sides + (k + 1) % sides
+            faces += [[a, b, b + sides], [a, b + sides, a + sides]]
+    bottom, top = rings * sides, rings * sides + 1
+    for k in range(sides):
+        faces.append([bottom, (k + 1) % sides, k])
+        top_ring = (rings - 1) * sides
+        faces.append([top, top_ring + k, top_ring + (k + 1) % sides])
+    return vertices, np.asarray(faces, dtype=np.int64)
+
+
+def twist_collapse(angles_degrees=(90.0, 120.0, 150.0), *, voxel_length: float = 0.1, device=None) -> list[dict]:
+    """Candy wrapper of linear blend vs dual-quaternion skinning: a tube twisted at its middle joint.
+
+    The tube (length 8, radius 1) is bound by :func:`skin_weights` to a two-bone chain along its
+    axis; the second bone turns about the axis by each angle. Measured per angle and method: the
+    volume of the slab within one radius of the joint (rest = 1) and the smallest distance of a
+    vertex of that slab from the axis (rest = the radius; linear blending pulls it in).
+    """
+    from rigwarp.mesh_io import as_mesh
+    from rigwarp.voxelize import voxelize_mesh
+
+    vertices, faces = twist_tube()
+    mesh = as_mesh(vertices, faces)
+    positions = np.array([[0.0, 0.0, -4.0], [0.0, 0.0, 0.0], [0.0, 0.0, 4.0]])
+    parents = np.array([-1, 0, 1])
+    bind = np.tile(np.eye(4), (3, 1, 1))
+    bind[:, :3, 3] = positions
+    rest = local_from_world(bind, parents)
+    names = ["upper", "lower", "end"]
+    logic = LogicSkeleton(names, parents, rest, np.array([False, False, True]), source="twist")
+    rig = Rig(
+        joint_names=names,
+        parents=parents,
+        bind_transforms=bind,
+        rest_transforms=rest,
+        logic=logic,
+        geometric=None,
+        limb_nodes={},
+        limb_joints={},
+    )
+    grid = voxelize_mesh(mesh, voxel_length=voxel_length, device=device)
+    indices, weights = skin_weights(rig, mesh, grid, influences=INFLUENCES, device=device)
+    slab = np.flatnonzero(np.abs(vertices[:, 2]) <= 1.0)
+    slab_faces = faces[np.all(np.isin(faces, slab), axis=1)]
+    rows = []
+    for degrees in angles_degrees:
+        turn = np.eye(4)
+        turn[:3, :3] = Rotation.from_euler("z", degrees, degrees=True).as_matrix()
+        skinning = np.stack([np.eye(4), turn, turn])[None]  # about the joint at the origin
+        for method, deform in (("linear blend", linear_blend), ("dual quaternion", dual_quaternion_blend)):
+            moved = deform(vertices, indices, weights, skinning)[0]
+            rows.append(
+                {
+                    "angle": degrees,
+                    "method": method,
+                    "volume": _slab_volume(moved, slab_faces) / _slab_volume(vertices, slab_faces),
+                    "min_radius": float(np.linalg.norm(moved[slab, :2], axis=1).min()),
+                }
+            )
+    return rows
+
+
+def _slab_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Volume between a tube's open slab of faces and its axis: the signed cone volumes to the slab's
+    axis points at each triangle's height (closes the slab's ends without caps) [units^3]."""
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    centre = np.zeros_like(a)
+    centre[:, 2] = (a[:, 2] + b[:, 2] + c[:, 2]) / 3.0
+    return float(abs(np.einsum("ij,ij->i", a - centre, np.cross(b - centre, c - centre)).sum()) / 6.0)
+
+
 def hard_pose_skinning(character: Character, logic: LogicSkeleton, names: tuple[str, ...]) -> np.ndarray:
     """True skinning matrices (P, J, 4, 4) of the named hard poses (end sites turn with their parent)."""
     specs = {spec.name: spec for spec in HARD_POSES}
@@ -734,6 +862,9 @@ def main(argv: list[str] | None = None) -> None:
         for label, h in head.items()
     ]
     print(head)
+    twist = twist_collapse(device=device)
+    twist_rows = [[r["angle"], r["method"], round(r["volume"], 3), round(r["min_radius"], 3)] for r in twist]
+    print(twist_rows)
     text = "\n\n".join(
         [
             f"Machine: {machine_description(device.alias)}.",
@@ -754,6 +885,11 @@ def main(argv: list[str] | None = None) -> None:
                 ["weights", "head vertices on an arm joint", "head vertices", "max %", "mean %", "max % (>= 0.5)"],
                 head_rows,
             ),
+            "**Twist** (`twist_collapse`: a tube of radius 1 and length 8 bound by `skin_weights` to a two-bone "
+            "chain, the second bone turned about the axis; within one radius of the joint: volume, rest = 1, and "
+            "the smallest distance of a vertex from the axis, rest = 1; dual quaternion is our own numpy "
+            "`dual_quaternion_blend`, what `--skinning dqs` asks UsdSkel for; glTF has only linear blending):",
+            markdown_table(["twist degrees", "skinning", "volume", "min radius"], twist_rows),
             f"**skin_weights time** (MakeHuman body, 26,756 triangles, fitted rig, warm, best of {repeat}):",
             markdown_table(["voxel size", "grid", "solid voxels", "device", "seconds", "ours before s"], timings),
         ]

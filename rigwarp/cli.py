@@ -131,6 +131,9 @@ def _cmd_inspect(args, say: _Printer) -> int:
     return 0
 
 
+_SKINNING_METHODS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}  # --skinning -> skel:skinningMethod
+
+
 def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> int:
     from .pipeline import rig_to_usd
 
@@ -161,6 +164,7 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
         debug_layer=args.debug_layer,
         device=args.device,
         on_stage=say.stage,
+        skinning_method=_SKINNING_METHODS[args.skinning],
     )
     rig = result.rig
     say(f"  {'total':<14} {sum(result.timings.values()) * 1000:9.1f} ms")
@@ -173,13 +177,6 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
     if result.animation is not None:
         count = result.animation.frame_count
         say(f"motion: {count} frame{'s' if count != 1 else ''} at {result.animation.frames_per_second:.4g} fps")
-    if result.path is not None and args.skinning == "dqs":
-        if str(result.path).lower().endswith((".glb", ".gltf")):
-            warnings.warn("glTF has no dual-quaternion skinning; the file uses linear blend skinning", stacklevel=1)
-        else:
-            from .usdskel import set_skinning_method
-
-            set_skinning_method(result.path, "dualQuaternion")
     if result.path is not None:
         say(f"wrote {result.path}")
     if args.preview:

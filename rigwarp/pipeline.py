@@ -33,7 +33,7 @@ from .retarget import retarget_motion
 from .skeleton_io import load_skeleton, turn_up_axis
 from .skin import SKINNING_METHOD, skin_weights
 from .types import GeometricSkeleton, JointAnimation, LogicSkeleton, Mesh, Rig
-from .usdskel import USD_SUFFIXES, write_usd
+from .usdskel import SKINNING_METHODS, USD_SUFFIXES, write_usd
 from .writing import check_output_path
 
 __all__ = ["LabelledSkeleton", "RigResult", "extract_labelled", "extract_skeleton", "rig", "rig_to_usd"]
@@ -262,6 +262,7 @@ def rig_to_usd(
     debug_layer: bool = False,
     device=None,
     on_stage: StageCallback | None = None,
+    skinning_method: str = "classicLinear",
 ) -> RigResult:
     """The whole ``rigwarp rig`` job: extract, fit, skin, retarget and write UsdSkel.
 
@@ -272,10 +273,15 @@ def rig_to_usd(
         frame_range, stride: Which source frames to retarget (see :func:`rigwarp.retarget.retarget_motion`).
         animate: Retarget and write the file's motion where it has one.
         debug_layer: Also write the geometric skeleton's inspection prims.
+        skinning_method: ``"classicLinear"`` or ``"dualQuaternion"``, written as the USD file's
+            ``skel:skinningMethod`` (:func:`rigwarp.usdskel.write_usd`); glTF has linear blend
+            skinning only, so a glTF output warns and stays linear.
         Other arguments: as for :func:`rig`.
     """
     if output is not None:  # a bad output path fails before the work, not after it
         check_output_path(output, USD_SUFFIXES + GLTF_SUFFIXES, "a rigged asset")
+    if skinning_method not in SKINNING_METHODS:
+        raise InputError(f"skinning method must be one of {', '.join(SKINNING_METHODS)}, got {skinning_method!r}")
     stages = StageTimer(on_stage)
     mesh = stages.run("load", as_mesh, mesh)
     logic = stages.run("load skeleton", _as_logic, skeleton, skeleton_up, mesh)
@@ -308,6 +314,8 @@ def rig_to_usd(
             "rigwarp:hipNode": int(fitted.hip_node),
         }
         if Path(output).suffix.lower() in GLTF_SUFFIXES:
+            if skinning_method != "classicLinear":
+                warnings.warn("glTF has no dual-quaternion skinning; the file uses linear blend skinning", stacklevel=2)
             path = stages.run(
                 "write",
                 write_gltf,
@@ -329,5 +337,6 @@ def rig_to_usd(
                 animation=animation,
                 debug=debug_layer,
                 metadata=metadata,
+                skinning_method=skinning_method,
             )
     return RigResult(mesh, fitted, indices, weights, animation, path, stages.timings, labelled.proposal)

@@ -106,6 +106,7 @@ _PRUNE_WEIGHT = 1e-3  # smoothed weights below this share of a vertex's stronges
 # Below this share of the nearest bone's weight a bone is not spread further in the part-limited pass:
 # a tenth of _PRUNE_WEIGHT, so the smoothing, which spreads weight, sees the same shares above it.
 _NEGLIGIBLE_WEIGHT = 1e-4
+_SOLVE_COLUMNS = 4  # right-hand sides per SuperLU solve (the smoothing's joints)
 _POINT_CHUNK = 1 << 16  # vertices per chunk in the Euclidean point-to-segment distances
 # A head is a rigid knob on a stalk where the narrowest section of its chain is at most this share of
 # the thickness (inscribed radius) on both sides of it (CesiumMan's helmet on its neck: 0.3); a
@@ -808,14 +809,19 @@ def _smooth_on_surface(
     used = np.unique(indices[weights > 0])
     column = np.full(joint_count, -1, dtype=np.int64)
     column[used] = np.arange(len(used))
+    positive = weights > 0  # a row names each joint once, so its positive slots fill distinct columns
     dense = np.zeros((vertex_count, len(used)))
-    np.add.at(dense, (np.repeat(np.arange(vertex_count), slots), column[indices.reshape(-1)]),
-              np.where(weights > 0, weights, 0.0).reshape(-1))
+    dense[np.nonzero(positive)[0], column[indices[positive]]] = weights[positive]
     laplacian, mass = _cotangent_laplacian(vertices, faces)
     system = scipy.sparse.diags(mass) + (0.5 * width * width) * laplacian
     # The system is symmetric positive definite: a symmetric fill-reducing ordering keeps the factor sparse.
     factor = scipy.sparse.linalg.splu(system.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-    smoothed = factor.solve(mass[:, None] * dense)
+    right = mass[:, None] * dense
+    # SuperLU's solve with many right-hand sides at once runs out of cache: a few columns at a time
+    # is 2-3x faster on MakeHuman (32 joints), with the same result.
+    smoothed = np.concatenate(
+        [factor.solve(right[:, c : c + _SOLVE_COLUMNS]) for c in range(0, right.shape[1], _SOLVE_COLUMNS)], axis=1
+    ) if right.shape[1] else right
     # Diffusion reaches every vertex of a connected surface, with exponentially small weights far
     # away; below _PRUNE_WEIGHT a joint moves the vertex by under a thousandth of its own motion, so
     # it is dropped rather than left as a faint pull from across the body (a head vertex on an arm).

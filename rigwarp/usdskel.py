@@ -52,7 +52,7 @@ __all__ = [
     "USD_SUFFIXES",
     "add_skeleton_debug_prims",
     "joint_paths",
-    "set_skinning_method",
+    "SKINNING_METHODS",
     "write_inspect_stage",
     "write_usd",
 ]
@@ -377,6 +377,10 @@ def _new_stage(
     return stage, root
 
 
+SKINNING_METHODS = ("classicLinear", "dualQuaternion")
+"""Values of UsdSkel's ``skel:skinningMethod`` (``UsdSkel.BindingAPI``) that :func:`write_usd` writes."""
+
+
 def write_usd(
     path: str | os.PathLike,
     rig: Rig,
@@ -388,6 +392,7 @@ def write_usd(
     metadata: Mapping | None = None,
     up_axis: str | None = None,
     meters_per_unit: float | None = None,
+    skinning_method: str = "classicLinear",
 ) -> Path:
     """Write a rigged, skinned mesh (and optionally its animation) as a UsdSkel stage.
 
@@ -417,14 +422,21 @@ def write_usd(
         up_axis: ``"Y"`` or ``"Z"``; ``None`` uses ``mesh.up_axis``.
         meters_per_unit: Stage scale; ``None`` uses ``mesh.meters_per_unit``, and 1.0 (metres)
             where the mesh does not know its units either.
+        skinning_method: One of :data:`SKINNING_METHODS`. ``"dualQuaternion"`` is authored as
+            ``skel:skinningMethod`` on every skinned mesh: it asks UsdSkel (and the tools that read
+            it) for dual-quaternion skinning, which keeps a twisting joint's volume where linear
+            blending collapses it ("candy wrapper"). ``"classicLinear"``, UsdSkel's fallback, is
+            left unauthored.
 
     Returns:
         ``path``.
 
     Raises:
-        InputError: If the suffix is not a USD one, the folder is missing, or the rig, mesh, weights
-            or animation are malformed or do not match each other.
+        InputError: If the suffix is not a USD one, the folder is missing, the skinning method is
+            unknown, or the rig, mesh, weights or animation are malformed or do not match each other.
     """
+    if skinning_method not in SKINNING_METHODS:
+        raise InputError(f"skinning method must be one of {', '.join(SKINNING_METHODS)}, got {skinning_method!r}")
     target, vertices, _faces, checked = check_asset(path, USD_SUFFIXES, "USD", mesh, rig, weights, animation)
     tokens = joint_paths(rig.joint_names, np.asarray(rig.parents))
     # Without weights, a rigid placeholder binding, so a rig written without them still deforms.
@@ -472,6 +484,8 @@ def write_usd(
         binding.CreateJointIndicesPrimvar(False, influence_count).Set(flat_indices)
         binding.CreateJointWeightsPrimvar(False, influence_count).Set(flat_weights)
         binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+        if skinning_method != "classicLinear":
+            binding.CreateSkinningMethodAttr().Set(skinning_method)
 
     if animation is not None:
         _define_animation(stage, skeleton, tokens, animation)
@@ -485,40 +499,6 @@ def write_usd(
             )
 
     return _save_atomically(stage, target)
-
-
-SKINNING_METHODS = ("classicLinear", "dualQuaternion")
-"""Values of UsdSkel's ``skel:skinningMethod`` (``UsdSkel.BindingAPI``)."""
-
-
-def set_skinning_method(path: str | os.PathLike, method: str) -> int:
-    """Author ``skel:skinningMethod`` on every skinned mesh of a written UsdSkel file, in place.
-
-    ``"dualQuaternion"`` asks UsdSkel (and DCCs that read it) for dual-quaternion skinning, which
-    keeps a twisting joint's volume where linear blending collapses it ("candy wrapper").
-
-    Args:
-        path: A ``.usda`` / ``.usdc`` / ``.usd`` file written by :func:`write_usd`.
-        method: One of :data:`SKINNING_METHODS`.
-
-    Returns:
-        The number of meshes changed.
-
-    Raises:
-        InputError: If ``method`` is unknown or the file cannot be opened.
-    """
-    if method not in SKINNING_METHODS:
-        raise InputError(f"skinning method must be one of {', '.join(SKINNING_METHODS)}, got {method!r}")
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise InputError(f"{path}: cannot open the USD file to set its skinning method")
-    count = 0
-    for prim in stage.Traverse():
-        if prim.IsA(UsdGeom.Mesh) and prim.HasAPI(UsdSkel.BindingAPI):
-            UsdSkel.BindingAPI(prim).CreateSkinningMethodAttr().Set(method)
-            count += 1
-    stage.GetRootLayer().Save()
-    return count
 
 
 def _define_animation(

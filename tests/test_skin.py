@@ -464,16 +464,25 @@ def test_rigid_head_core_on_a_knob(device):
 
 
 def test_usd_skinning_method_is_authored(chain_case, tmp_path):
-    """Write skel:skinningMethod = dualQuaternion on the skinned mesh of a written stage."""
+    """write_usd authors skel:skinningMethod = dualQuaternion when asked, nothing by default; bad names fail."""
     from pxr import Usd, UsdSkel
 
-    from rigwarp.usdskel import set_skinning_method, write_usd
+    from rigwarp.usdskel import write_usd
 
     rig, mesh, grid = chain_case
-    path = write_usd(tmp_path / "chain.usda", rig, mesh, weights=skin_weights(rig, mesh, grid, device="cpu"))
-    assert set_skinning_method(path, "dualQuaternion") == 1
-    stage = Usd.Stage.Open(str(path))
-    meshes = [p for p in stage.Traverse() if p.HasAPI(UsdSkel.BindingAPI) and p.GetTypeName() == "Mesh"]
-    assert UsdSkel.BindingAPI(meshes[0]).GetSkinningMethodAttr().Get() == "dualQuaternion"
+    weights = skin_weights(rig, mesh, grid, device="cpu")
+
+    def method_of(path):
+        stage = Usd.Stage.Open(str(path))
+        meshes = [p for p in stage.Traverse() if p.HasAPI(UsdSkel.BindingAPI) and p.GetTypeName() == "Mesh"]
+        assert len(meshes) == 1
+        attribute = UsdSkel.BindingAPI(meshes[0]).GetSkinningMethodAttr()
+        return attribute.Get() if attribute.HasAuthoredValue() else None
+
+    path = write_usd(tmp_path / "dqs.usda", rig, mesh, weights=weights, skinning_method="dualQuaternion")
+    assert method_of(path) == "dualQuaternion"
+    assert method_of(write_usd(tmp_path / "lbs.usda", rig, mesh, weights=weights)) is None
+    assert not list(tmp_path.glob(".*tmp*"))  # written once, through the temporary file
     with pytest.raises(InputError, match="skinning method"):
-        set_skinning_method(path, "spline")
+        write_usd(tmp_path / "bad.usda", rig, mesh, weights=weights, skinning_method="spline")
+    assert not (tmp_path / "bad.usda").exists()
