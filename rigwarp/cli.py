@@ -191,6 +191,9 @@ def _cmd_inspect(args, say: _Printer) -> int:
     return 0
 
 
+_SKINNING_METHODS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}  # --skinning -> skel:skinningMethod
+
+
 def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> int:
     from .pipeline import rig_to_usd
 
@@ -221,6 +224,7 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
         debug_layer=args.debug_layer,
         device=args.device,
         on_stage=say.stage,
+        skinning_method=_SKINNING_METHODS[args.skinning],
     )
     rig = result.rig
     say(f"  {'total':<14} {sum(result.timings.values()) * 1000:9.1f} ms")
@@ -461,6 +465,12 @@ def _add_rig_options(p: argparse.ArgumentParser) -> None:
         help="up axis of the skeleton file's motion (default: detected for BVH, a warning names a Z-up one)",
     )
     p.add_argument("--influences", type=int, default=4, help="joints per vertex in the skin weights")
+    p.add_argument(
+        "--skinning",
+        choices=("lbs", "dqs"),
+        default="lbs",
+        help="skinning the USD file asks for: linear blend or dual quaternion (glTF has only linear)",
+    )
     p.add_argument(
         "--frames", default=None, metavar="FIRST:STOP", help="source frames to retarget, stop exclusive (default: all)"
     )
