@@ -152,6 +152,11 @@ class Row:
 # --------------------------------------------------------------------------------------------------
 
 
+def _device() -> str:
+    """The Warp device extraction runs on (``--device``; spawned workers read it from the environment)."""
+    return os.environ.get("RIGWARP_BENCH_DEVICE", "cpu")
+
+
 def _case_file(cache: Path, seed: int, label: str, pose: str) -> Path:
     return cache / f"v{_CACHE_VERSION}-seed{seed}" / label / f"{pose}.pkl"
 
@@ -188,10 +193,10 @@ def _character_cases(label: str, seed: int, quick: bool, cache: str | None, data
                 out.append(stored)
                 continue
             if rest_ratio is None:
-                rest = extract_skeleton(character.mesh, device="cpu")
+                rest = extract_skeleton(character.mesh, device=_device())
                 rest_ratio = overlap_ratio(character.mesh, rest)
             start = time.perf_counter()
-            case.geometric = extract_skeleton(case.mesh, device="cpu")
+            case.geometric = extract_skeleton(case.mesh, device=_device())
             seconds = time.perf_counter() - start
             case.overlap = overlap_ratio(case.mesh, case.geometric, rest_ratio)
             item = BroadCase(label, case, pose_class(case.pose, case.overlap), seconds)
@@ -422,7 +427,7 @@ def _labelled(item: BroadCase, logic, limb_joints):
 
     pipeline.extract_skeleton_device = extract
     try:
-        return pipeline.extract_labelled(item.posed.mesh, logic, limb_joints=limb_joints)
+        return pipeline.extract_labelled(item.posed.mesh, logic, limb_joints=limb_joints, device=_device())
     except RigwarpError as exc:
         return exc
     finally:
@@ -664,7 +669,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--skeletons", nargs="+", default=list(SKELETONS), choices=list(SKELETONS))
     parser.add_argument("--placements", nargs="+", default=None, help="default: every one fit accepts")
     parser.add_argument("--characters", nargs="+", default=None, help=f"of {', '.join(ALL_CHARACTERS)}")
+    parser.add_argument("--device", default="cpu", help="Warp device of the extraction (results are the same)")
     args = parser.parse_args(argv)
+    os.environ["RIGWARP_BENCH_DEVICE"] = args.device  # read by the spawned workers too
 
     start = time.perf_counter()
     labels = _labels(args.characters, args.quick)
@@ -692,7 +699,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_write:
         from benchmarks.report import machine_description, update_section
 
-        text = _markdown(rows, args.seed, case_count, seconds, machine_description(), args.quick)
+        text = _markdown(rows, args.seed, case_count, seconds, machine_description(args.device), args.quick)
         update_section(args.section, text)
         write_csv(rows, RESULTS_CSV if args.section == "broad" else RESULTS_CSV.with_name(f"{args.section}_cases.csv"))
         print(text)

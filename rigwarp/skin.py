@@ -300,7 +300,7 @@ def skin_weights(
                 table[bone_count + 1 :, core[1]] = True
                 allowed, part = table, np.where(core[0] > 0, part + bone_count + 1, part)
             allowed = (allowed, part)
-        indices, weights = _smooth_on_surface(
+        smoothed_indices, smoothed_weights = _smooth_on_surface(
             vertices,
             np.asarray(mesh.faces),
             indices,
@@ -309,6 +309,11 @@ def skin_weights(
             smoothing * _extent(mesh, vertices),
             allowed=allowed,
         )
+        # A vertex whose smoothed weight all lies on joints its part may not take (a loose piece, an
+        # eye, whose neighbours on the surface belong to another part) keeps its binding unsmoothed.
+        emptied = ~(smoothed_weights.sum(axis=1) > 0)
+        smoothed_indices[emptied], smoothed_weights[emptied] = indices[emptied], weights[emptied]
+        indices, weights = smoothed_indices, smoothed_weights
     return indices, weights
 
 
