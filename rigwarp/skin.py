@@ -64,6 +64,7 @@ reach a vertex carry weight 0 and joints not otherwise in the row (lowest index 
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -216,7 +217,9 @@ def skin_weights(
     width = falloff * _extent(mesh, vertices) / voxel_length  # [voxels]
     # A bone farther than this beyond a voxel's nearest weighs under _NEGLIGIBLE_WEIGHT of it there,
     # whatever the two vertices' offsets (each at most _MAX_OFFSET_VOXELS): it need not spread on.
-    excess_cutoff = int(math.ceil((width * math.log(1.0 / _NEGLIGIBLE_WEIGHT) + 2 * _MAX_OFFSET_VOXELS) * _kernels.DISTANCE_SCALE))
+    excess_cutoff = math.ceil(
+        (width * math.log(1.0 / _NEGLIGIBLE_WEIGHT) + 2 * _MAX_OFFSET_VOXELS) * _kernels.DISTANCE_SCALE
+    )
     owner = reach = owner_distance = None
     if (part_limit or rigid_head) and bone_count > 1:
         # First pass: each voxel's nearest bone (its body part); the second keeps bones to their parts.
@@ -659,7 +662,7 @@ def _geodesic_distances(
 
 
 def _voxel_owners(distance: wp.array, solid_count: int, bone_count: int, device) -> tuple[wp.array, wp.array]:
-    """Nearest bone (S,) int32 of every solid voxel (lowest bone on ties; 0 where none reached) and its distance (S,)."""
+    """Nearest bone (S,) int32 of every solid voxel (lowest bone on ties; 0 where none reached), its distance (S,)."""
     voxels = wp.array(np.arange(solid_count, dtype=np.int32), dtype=wp.int32, device=device)
     bones = wp.empty((solid_count, 1), dtype=wp.int32, device=device)
     bone_distance = wp.empty((solid_count, 1), dtype=wp.int32, device=device)
@@ -824,9 +827,13 @@ def _smooth_on_surface(
     right = mass[:, None] * dense
     # SuperLU's solve with many right-hand sides at once runs out of cache: a few columns at a time
     # is 2-3x faster on MakeHuman (32 joints), with the same result.
-    smoothed = np.concatenate(
-        [factor.solve(right[:, c : c + _SOLVE_COLUMNS]) for c in range(0, right.shape[1], _SOLVE_COLUMNS)], axis=1
-    ) if right.shape[1] else right
+    smoothed = (
+        np.concatenate(
+            [factor.solve(right[:, c : c + _SOLVE_COLUMNS]) for c in range(0, right.shape[1], _SOLVE_COLUMNS)], axis=1
+        )
+        if right.shape[1]
+        else right
+    )
     # Diffusion reaches every vertex of a connected surface, with exponentially small weights far
     # away; below _PRUNE_WEIGHT a joint moves the vertex by under a thousandth of its own motion, so
     # it is dropped rather than left as a faint pull from across the body (a head vertex on an arm).
@@ -997,7 +1004,7 @@ def _point_polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.nda
     if len(polyline) == 1:
         return np.linalg.norm(points - polyline[0], axis=1)
     best = np.full(len(points), np.inf)
-    for a, b in zip(polyline[:-1], polyline[1:], strict=True):
+    for a, b in itertools.pairwise(polyline):
         np.minimum(best, _point_segment_distance(points, a[None], b[None])[:, 0], out=best)
     return best
 

@@ -49,10 +49,10 @@ from .writing import (
 )
 
 __all__ = [
+    "SKINNING_METHODS",
     "USD_SUFFIXES",
     "add_skeleton_debug_prims",
     "joint_paths",
-    "SKINNING_METHODS",
     "write_inspect_stage",
     "write_usd",
 ]
