@@ -186,6 +186,7 @@ def fit(
     )
     if joint_placement == "refined":
         _place_fused_shoulders(positions, chains, tags, rest_positions, global_scale, solid)
+        _spread_hip_joints(positions, chains, rest_positions, global_scale, solid)
     chain_scale[np.isnan(chain_scale)] = global_scale
     fitted = ~np.isnan(positions[:, 0])
     chain_moved = _move_chain_joints_inside(positions, placed_by, curves, solid)
@@ -303,6 +304,62 @@ def _place_chain_joints(
                 chain_scale[joint] = geo_length / logic_length if logic_length > 0 else np.nan
                 placed_by[joint] = name
     return positions, chain_scale, placed_by
+
+
+def _hip_joint_index(rest_positions: np.ndarray, leg: list[int]) -> int | None:
+    """Index in the leg chain (hips first) of the hip joint: where the first long bone (the thigh) starts.
+
+    Helper joints between the hips and the thigh (CMU's ``LHipJoint``) come before it. ``None`` for a
+    chain without such a bone.
+    """
+    points = rest_positions[leg]
+    bones = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    total = float(bones.sum())
+    long = np.flatnonzero(bones > 0.25 * total)
+    if total <= 0 or not len(long) or long[0] == 0:
+        return None
+    return int(long[0])
+
+
+def _spread_hip_joints(
+    positions: np.ndarray,
+    chains: dict[str, list[int]],
+    rest_positions: np.ndarray,
+    global_scale: float,
+    solid: SolidDistance,
+) -> None:
+    """Set the two hip joints as far apart as the logic skeleton has them (``positions`` edited in place).
+
+    The legs' curves meet at the crotch, well inside the hip joints, so the arc-length placement
+    puts the hip joints too close together: on the broad benchmark's rest and hard poses (ORACLE end
+    ids, own skeleton) they sat 2.3-2.4 % of the height too far in, the same on every character (sd
+    1.1 %). The pelvis is rigid, so the animation file's own hip width, at the fit's scale, holds in
+    any pose: each hip joint moves outward along the line between the two, by half the shortfall (never
+    inward), and stays in the solid where there is one (:func:`rigwarp.placement.pull_inside`). Joints between the hips
+    and a moved hip joint are spread on the straight line between them by their logic fractions.
+    """
+    legs = [chains["left_foot"], chains["right_foot"]]
+    at = [_hip_joint_index(rest_positions, leg) for leg in legs]
+    if None in at:
+        return
+    joints = [leg[k] for leg, k in zip(legs, at, strict=True)]
+    if joints[0] == joints[1]:
+        return
+    width = float(np.linalg.norm(rest_positions[joints[0]] - rest_positions[joints[1]])) * global_scale
+    across = positions[joints[0]] - positions[joints[1]]
+    gap = float(np.linalg.norm(across))
+    if not np.isfinite(gap) or gap <= 0 or gap >= width:
+        return
+    shift = 0.5 * (width - gap) * across / gap
+    for leg, k, sign in zip(legs, at, (1.0, -1.0), strict=True):
+        joint = leg[k]
+        moved = positions[joint] + sign * shift
+        if not solid.empty and not solid.inside(moved[None])[0]:
+            moved = pull_inside(moved, positions[joint], solid)
+        positions[joint] = moved
+        inner = _cumulative_fractions(rest_positions[leg[: k + 1]])
+        for j, f in zip(leg[1:k], inner[1:k], strict=True):
+            positions[j] = (1.0 - f) * positions[leg[0]] + f * moved
 
 
 def _fractions_from_end(fractions: np.ndarray, logic_length: float, geo_length: float) -> np.ndarray:

@@ -447,3 +447,31 @@ def test_fit_keeps_every_joint_of_cesiumman_inside_the_body(cesiumman_skeleton, 
         # The arms leave the torso at the shoulders: the logic skeleton's shoulder level (in the neck of
         # this big-headed body) must not pull them off the body, so the chain joints need no clamping.
         assert rig.diagnostics["chain_joints_moved_inside"] == 0
+
+
+def test_fit_refined_sets_the_hip_joints_as_far_apart_as_the_logic_skeleton():
+    """Leg curves that meet at the crotch put arc-length hip joints too close; refined spreads them to the logic width."""
+    geometric, tips = build_geometric(
+        {
+            "spine": [HIP, (0.0, 1.4, 0.0)],
+            "head": [(0.0, 1.4, 0.0), (0.0, 1.8, 0.0)],
+            "left_arm": [(0.0, 1.4, 0.0), (0.35, 1.45, 0.0), (0.95, 1.45, 0.0)],
+            "right_arm": [(0.0, 1.4, 0.0), (-0.35, 1.45, 0.0), (-0.95, 1.45, 0.0)],
+            "left_leg": [HIP, (0.02, 0.9, 0.0), (0.02, 0.05, 0.0)],
+            "right_leg": [HIP, (-0.02, 0.9, 0.0), (-0.02, 0.05, 0.0)],
+        },
+        HIP,
+    )
+    logic = logic_skeleton()
+    left, right = logic.joint_names.index("LeftUpLeg"), logic.joint_names.index("RightUpLeg")
+    arclength = fit(logic, geometric, limbs=_limbs(tips), joint_placement="arclength")
+    refined = fit(logic, geometric, limbs=_limbs(tips), joint_placement="refined")
+    narrow = np.linalg.norm(arclength.positions[left] - arclength.positions[right])
+    wide = np.linalg.norm(refined.positions[left] - refined.positions[right])
+    assert narrow < 0.06
+    # The logic hips are 18 cm apart on a body of about 1.8 m; the curves here are about as long.
+    assert 0.14 < wide < 0.22
+    # Outward along the line between them, each by half: the midpoint stays where it was.
+    mid = 0.5 * (refined.positions[left] + refined.positions[right])
+    assert abs(mid[0]) < 1e-6
+    assert refined.positions[left][0] > 0 > refined.positions[right][0]
