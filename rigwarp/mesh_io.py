@@ -357,7 +357,10 @@ def _show(token: bytes) -> str:
 
 def _usd_error_text(exc: Exception) -> str:
     """The first quoted message of a pxr error, on one line, without pxr's internal namespace."""
-    text = str(exc)
+    try:
+        text = str(exc)
+    except UnicodeDecodeError:  # pxr's message quotes the file's bytes, which need not be UTF-8
+        return "the file holds bytes that are not UTF-8 text"
     quoted = re.findall(r" : '(.*?)'\s*(?:\n|$)", text, flags=re.S)
     message = quoted[0] if quoted else text
     message = re.sub(r"pxrInternal_v[\d_]+__pxrReserved__(?:::|_)", "", message)
@@ -390,9 +393,40 @@ def _read_usd(path: Path) -> tuple[None, None, str, float | None, dict]:
     """Every UsdGeom.Mesh of the stage in world space, as an asset: one part per prim, its polygons,
     its UV primvars (``texCoord2f``) and normals per corner (faceVarying, whatever the source's
     interpolation, so that prims of different kinds merge), displayColor per vertex where authored so."""
-    from pxr import Usd, UsdGeom
+    from pxr import Tf
 
     stage = open_usd_stage(path)
+    try:
+        return _read_usd_stage(path, stage)
+    except Tf.ErrorException as exc:  # a corrupt value in a crate file fails only when it is read
+        raise InputError(f"{path}: cannot read the USD stage: {_usd_error_text(exc)}") from None
+    except InputError as exc:
+        if str(path) in str(exc):
+            raise
+        raise InputError(f"{path}: {exc}") from None  # the value helpers below do not know the file
+
+
+def _usd_array(value, width: int | None, what, dtype=np.float64) -> np.ndarray:
+    """A Vt array value as numpy, shape (N,) (``width`` None) or (N, width).
+
+    Raises:
+        InputError: Naming ``what`` (an attribute or its path), where the value is not an array of
+            numbers of that shape: a layer may give an attribute any type name, even an unknown one.
+    """
+    try:
+        array = np.asarray(value, dtype)
+    except (TypeError, ValueError):
+        array = None
+    shaped = array is not None and (array.ndim == 1 if width is None else array.ndim == 2 and array.shape[1] == width)
+    if not shaped:
+        kind = "numbers" if width is None else f"{width}-vectors"
+        raise InputError(f"{what} does not hold an array of {kind} (got a {type(value).__name__})")
+    return array
+
+
+def _read_usd_stage(path: Path, stage) -> tuple[None, None, str, float | None, dict]:
+    from pxr import Usd, UsdGeom
+
     vertices_list, counts_list, corners_list, parts, offset, polygon_at = [], [], [], [], 0, 0
     corner_values: dict[str, list] = {}  # primvar name -> per prim (C_prim, k) or None
     normal_values, color_values = [], []
@@ -458,9 +492,9 @@ def _usd_mesh_arrays(path: Path, prim, mesh, time) -> tuple[np.ndarray, ...] | N
     indices = mesh.GetFaceVertexIndicesAttr().Get(time)
     if not points or not counts or not indices:
         return None
-    points = np.asarray(points, dtype=np.float64)
-    counts = np.asarray(counts, dtype=np.int64)
-    indices = np.asarray(indices, dtype=np.int64)
+    points = _usd_array(points, 3, mesh.GetPointsAttr().GetPath())
+    counts = _usd_array(counts, None, mesh.GetFaceVertexCountsAttr().GetPath(), np.int64)
+    indices = _usd_array(indices, None, mesh.GetFaceVertexIndicesAttr().GetPath(), np.int64)
     if counts.sum() != len(indices) or (counts < 3).any():
         raise InputError(f"{path}: {prim.GetPath()}: faceVertexCounts do not match faceVertexIndices")
     if indices.min() < 0 or indices.max() >= len(points):
@@ -478,7 +512,7 @@ def _usd_uv_values(api, indices: np.ndarray, counts: np.ndarray, time) -> list[t
     for primvar in api.GetPrimvars():
         if primvar.GetTypeName() not in (Sdf.ValueTypeNames.TexCoord2fArray, Sdf.ValueTypeNames.Float2Array):
             continue
-        values = _usd_corner_values(primvar, indices, counts, time)
+        values = _usd_corner_values(primvar, indices, counts, time, 2)
         if values is not None:
             found.append((primvar.GetPrimvarName(), values))
     return found
@@ -489,9 +523,9 @@ def _usd_normals(mesh, api, points, counts, indices, world, time) -> np.ndarray 
     normals = None
     normals_primvar = api.GetPrimvar("normals")
     if normals_primvar and normals_primvar.HasAuthoredValue():
-        normals = _usd_corner_values(normals_primvar, indices, counts, time)
+        normals = _usd_corner_values(normals_primvar, indices, counts, time, 3)
     elif mesh.GetNormalsAttr().HasAuthoredValue():
-        raw = np.asarray(mesh.GetNormalsAttr().Get(time), np.float64)
+        raw = _usd_array(mesh.GetNormalsAttr().Get(time), 3, mesh.GetNormalsAttr().GetPath())
         interp = mesh.GetNormalsInterpolation()
         normals = (
             raw[indices]
@@ -509,18 +543,18 @@ def _usd_vertex_colors(mesh, points: np.ndarray, time) -> np.ndarray | None:
     color = mesh.GetDisplayColorPrimvar()
     if color and color.HasAuthoredValue() and color.GetInterpolation() in ("vertex", "varying"):
         raw = color.ComputeFlattened(time)
-        if raw is not None and len(raw) == len(points):
-            return np.asarray(raw, np.float64)
+        values = None if raw is None else _usd_array(raw, 3, color.GetAttr().GetPath())
+        if values is not None and len(values) == len(points):
+            return values
     return None
 
 
-def _usd_corner_values(primvar, indices: np.ndarray, counts: np.ndarray, time) -> np.ndarray | None:
-    """A primvar's values per face corner (C, k), or ``None`` for interpolations that carry none per corner."""
+def _usd_corner_values(primvar, indices: np.ndarray, counts: np.ndarray, time, width: int) -> np.ndarray | None:
+    """A primvar's values per face corner (C, width), or ``None`` for interpolations that carry none per corner."""
     raw = primvar.ComputeFlattened(time)
     if raw is None:
         return None
-    values = np.asarray(raw, np.float64)
-    values = values.reshape(len(values), -1)
+    values = _usd_array(raw, width, primvar.GetAttr().GetPath())
     interpolation = primvar.GetInterpolation()
     if interpolation == "faceVarying" and len(values) == len(indices):
         return values
@@ -1033,20 +1067,19 @@ def _gltf_accessor(gltf, buffers: list[bytes], index: int) -> np.ndarray:
     accessor = gltf.accessors[index]
     dtype = np.dtype(_GLTF_DTYPES[accessor.componentType]).newbyteorder("<")
     width = _GLTF_WIDTHS[accessor.type]
-    if accessor.bufferView is None:
-        values = np.zeros((accessor.count, width), dtype)
-    else:
-        view = gltf.bufferViews[accessor.bufferView]
-        data = buffers[view.buffer]
-        start = (view.byteOffset or 0) + (accessor.byteOffset or 0)
-        stride = view.byteStride or dtype.itemsize * width
-        if accessor.count and start + stride * (accessor.count - 1) + dtype.itemsize * width > len(data):
-            raise _Unexpected
-        values = np.ndarray(
-            (accessor.count, width), dtype, buffer=data, offset=start, strides=(stride, dtype.itemsize)
-        ).copy()
-    if accessor.sparse is not None:
-        raise _Unexpected  # morph-target style sparse base data: the plain path reads the geometry
+    if accessor.bufferView is None or accessor.sparse is not None:
+        # Zeros or sparse (morph-target style) data: the plain path reads the geometry. Zeros of any
+        # count are not allocated here, where a count of 2**40 in a tiny file would take the memory.
+        raise _Unexpected
+    view = gltf.bufferViews[accessor.bufferView]
+    data = buffers[view.buffer]
+    start = (view.byteOffset or 0) + (accessor.byteOffset or 0)
+    stride = view.byteStride or dtype.itemsize * width
+    if accessor.count and start + stride * (accessor.count - 1) + dtype.itemsize * width > len(data):
+        raise _Unexpected
+    values = np.ndarray(
+        (accessor.count, width), dtype, buffer=data, offset=start, strides=(stride, dtype.itemsize)
+    ).copy()
     out = values.astype(np.float64)
     if accessor.normalized and dtype.kind in "iu":
         out = out / np.iinfo(dtype).max
@@ -1170,19 +1203,26 @@ def _gltf_primitive_piece(gltf, buffers: list[bytes], primitive, world: np.ndarr
     if len(indices) and (indices.min() < 0 or indices.max() >= count):
         raise _Unexpected
     positions = positions @ world[:3, :3].T + world[:3, 3]
+
+    def attribute(index: int) -> np.ndarray:
+        values = _gltf_accessor(gltf, buffers, index)
+        if len(values) != count:
+            raise _Unexpected  # the spec wants one value per vertex; the plain path reads the geometry
+        return values
+
     normals = None
     if attributes.NORMAL is not None:
-        normals = _gltf_accessor(gltf, buffers, attributes.NORMAL) @ normal_matrix.T
+        normals = attribute(attributes.NORMAL)[:, :3] @ normal_matrix.T
         normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-20)
     uvs, colors = {}, {}
     for n in range(8):
         uv = getattr(attributes, f"TEXCOORD_{n}")
         if uv is not None:
-            values = _gltf_accessor(gltf, buffers, uv)
+            values = attribute(uv)
             uvs["st" if n == 0 else f"st{n}"] = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)
         color = getattr(attributes, f"COLOR_{n}")
         if color is not None:
-            values = _gltf_accessor(gltf, buffers, color)
+            values = attribute(color)
             if values.shape[1] == 3:
                 values = np.hstack([values, np.ones((count, 1))])
             colors["displayColor" if n == 0 else f"color{n}"] = values

@@ -723,12 +723,20 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
         InputError: If the stage cannot be opened, has no (such) Skeleton, the joints are invalid,
             or neither rest nor bind transforms match the joints.
     """
-    from pxr import Sdf, Usd, UsdSkel  # USD is imported only where a USD file is read
+    from pxr import Tf  # USD is imported only where a USD file is read
 
-    from .mesh_io import open_usd_stage
+    from .mesh_io import _usd_error_text, open_usd_stage
 
     path = Path(path)
     stage = open_usd_stage(path)
+    try:
+        return _read_usd_skeleton(path, stage, skeleton_path)
+    except Tf.ErrorException as exc:  # a corrupt value in a crate file fails only when it is read
+        raise InputError(f"{path}: cannot read the USD skeleton: {_usd_error_text(exc)}") from None
+
+
+def _read_usd_skeleton(path: Path, stage, skeleton_path: str | None) -> LogicSkeleton:
+    from pxr import Sdf, Usd, UsdSkel, Vt
 
     skeletons = [p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)]
     if skeleton_path is not None:
@@ -743,7 +751,7 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
     skel = UsdSkel.Skeleton(prim)
     where = f"{path}: skeleton {prim.GetPath()}"
 
-    joint_tokens = list(skel.GetJointsAttr().Get() or [])
+    joint_tokens = _usd_typed(skel.GetJointsAttr(), Vt.TokenArray, where) or []
     if not joint_tokens:
         raise InputError(f"{where} has no joints")
     topology = UsdSkel.Topology(joint_tokens)
@@ -761,16 +769,18 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
         names.append(name)
 
     joint_count = len(joint_tokens)
-    rest_attr = skel.GetRestTransformsAttr().Get()
+    rest_attr = _usd_typed(skel.GetRestTransformsAttr(), Vt.Matrix4dArray, where)
     if rest_attr is not None and len(rest_attr) == joint_count:
         rest = _gf_to_column(rest_attr)
     else:
-        bind_attr = skel.GetBindTransformsAttr().Get()
+        bind_attr = _usd_typed(skel.GetBindTransformsAttr(), Vt.Matrix4dArray, where)
         if bind_attr is None or len(bind_attr) != joint_count:
             raise InputError(
                 f"{where}: neither restTransforms nor bindTransforms has one matrix per joint ({joint_count})"
             )
         rest = local_from_world(_gf_to_column(bind_attr), parents)
+    if not np.isfinite(rest).all():
+        raise InputError(f"{where}: a rest or bind transform is not finite")
 
     motion = None
     skel_query = UsdSkel.Cache().GetSkelQuery(skel)
@@ -778,12 +788,26 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
     if anim_query:
         if stage.HasAuthoredTimeCodeRange():
             start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+            if not (math.isfinite(start) and math.isfinite(end) and end - start < _USD_MAX_FRAMES):
+                raise InputError(
+                    f"{path}: the stage's time codes {start:g}..{end:g} are not finite or span more than "
+                    f"{_USD_MAX_FRAMES} frames (taken for a broken range)"
+                )
             times = [Usd.TimeCode(float(t)) for t in range(math.floor(start), math.floor(end) + 1)]
         else:
             samples = list(anim_query.GetJointTransformTimeSamples())
             times = [Usd.TimeCode(float(t)) for t in samples] or [Usd.TimeCode.Default()]
         locals_ = np.stack([_gf_to_column(skel_query.ComputeJointLocalTransforms(t)) for t in times])
+        if locals_.shape[1] != joint_count or not np.isfinite(locals_).all():
+            raise InputError(f"{where}: the bound animation gives non-finite or missing joint transforms")
         translations, linear, _ = decompose(locals_)  # the scale is dropped
+        determinants = np.linalg.det(linear)
+        if not (determinants > 1e-9).all():  # a zero or mirroring scale leaves no rotation to read
+            frame, joint = np.argwhere(~(determinants > 1e-9))[0]
+            raise InputError(
+                f"{where}: joint {names[joint]!r} has a zero or mirroring scale at time {times[frame].GetValue():g}; "
+                "rigwarp reads rotations and cannot take one from it"
+            )
         rotations = quaternions(linear)
         motion = Motion(
             frame_time=1.0 / float(stage.GetTimeCodesPerSecond()), translations=translations, rotations=rotations
@@ -798,6 +822,20 @@ def read_usd_skeleton(path: str | os.PathLike, *, skeleton_path: str | None = No
     )
 
 
+# The most frames read from a stage's time range: 9.6 hours at 30 per second, as glTF's bound below; a
+# larger range is a broken endTimeCode (1e30), whose per-frame sampling would never end.
+_USD_MAX_FRAMES = 1_000_000
+
+
+def _usd_typed(attribute, kind, where: str):
+    """An attribute's default value, ``None`` where unauthored; an InputError where it is not a ``kind``
+    (a layer may give the attribute another type name, even an unknown one)."""
+    value = attribute.Get()
+    if value is not None and not isinstance(value, kind):
+        raise InputError(f"{where}: {attribute.GetName()} has type {attribute.GetTypeName()}, not {kind.__name__}")
+    return value
+
+
 def _gf_to_column(matrices) -> np.ndarray:
     """Gf row-vector matrices (a VtMatrix4dArray) -> (J, 4, 4) float64 column-vector matrices."""
     return np.array(matrices, dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1).copy()
@@ -808,6 +846,9 @@ def _gf_to_column(matrices) -> np.ndarray:
 # Keyframes of a glTF animation are resampled at the rate of its shortest key interval, at most this
 # many per second (the Motion's frames are evenly spaced; 120 covers motion capture rates).
 _GLTF_MAX_RATE = 120.0
+# 2.3 hours at that rate. A longer span is a broken time accessor (keys of 1e30 s): its frames x joints
+# x 7 float64 arrays would exhaust the memory before anything could be said about them.
+_GLTF_MAX_FRAMES = 1_000_000
 _GLTF_COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _GLTF_WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
@@ -839,27 +880,43 @@ def read_gltf_skeleton(path: str | os.PathLike, *, animation: str | int | None =
             is out of range, a buffer is missing or too short, the inverse bind matrices do not match
             the joints, or the animation asked for does not exist.
     """
+    from .mesh_io import _Unexpected
+
     path = Path(path)
     try:
         return _read_gltf_skeleton(path, animation)
-    except InputError:
-        raise
-    except (KeyError, IndexError, TypeError, ValueError, AttributeError, OSError, OverflowError) as exc:
-        # pygltflib and malformed JSON raise plain Python errors; the user gets one line naming the file.
-        raise InputError(f"{path}: cannot read the glTF skeleton ({type(exc).__name__}: {exc})") from None
+    except InputError as exc:
+        if str(path) in str(exc):
+            raise
+        raise InputError(f"{path}: {exc}") from None  # helpers below the reader do not know the file
+    except _Unexpected:
+        raise InputError(f"{path}: not a glTF file (no JSON object, or a GLB without a JSON chunk)") from None
+    except (
+        KeyError,
+        IndexError,
+        TypeError,
+        ValueError,
+        AttributeError,
+        OSError,
+        OverflowError,
+        RecursionError,
+        MemoryError,
+    ) as exc:
+        # Malformed JSON and bad indices raise plain Python errors; the user gets one line naming the file.
+        detail = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+        raise InputError(f"{path}: cannot read the glTF skeleton ({detail})") from None
 
 
 def _read_gltf_skeleton(path: Path, animation: str | int | None) -> LogicSkeleton:
-    import pygltflib  # imported only where a glTF file is read
+    from .mesh_io import _gltf_json
 
     if not path.is_file():
         raise InputError(f"{path}: no such glTF file")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # pygltflib warns on extensions it does not know; they do not matter here
-        gltf = pygltflib.GLTF2().load(str(path))
-    if gltf is None:
-        raise InputError(f"{path}: not a glTF file")
-    buffers = _GltfBuffers(path, gltf)
+    # The plain JSON reader the mesh reader uses: pygltflib's typed load takes 50 ms for a small file
+    # and ~35 s for a large animation library (dataclass decoding), and fails on bad GLB chunks with
+    # struct errors; attribute access and defaults (None for absent keys) are the same.
+    gltf, blob = _gltf_json(path)
+    buffers = _GltfBuffers(path, gltf, blob)
     if not gltf.skins:
         raise InputError(f"{path}: the file has no skin (a glTF skeleton is the joints of a skin)")
     skin = gltf.skins[0]
@@ -1004,14 +1061,14 @@ def _gltf_node_matrix(node) -> np.ndarray:
 class _GltfBuffers:
     """The file's buffers (GLB chunk, files beside it, data URIs), read when an accessor needs them."""
 
-    def __init__(self, path: Path, gltf):
-        self.path, self.gltf, self.data = path, gltf, {}
+    def __init__(self, path: Path, gltf, blob: bytes | None):
+        self.path, self.gltf, self.blob, self.data = path, gltf, blob, {}
 
     def buffer(self, index: int) -> bytes:
         if index not in self.data:
             spec = self.gltf.buffers[index]
             if spec.uri is None:
-                blob = self.gltf.binary_blob()
+                blob = self.blob
                 if blob is None:
                     raise InputError(f"{self.path}: buffer {index} has no uri and the file no binary chunk")
                 self.data[index] = bytes(blob)
@@ -1094,6 +1151,11 @@ def _gltf_motion(path, gltf, buffers, animation, joint_nodes, parents, local_nod
     step = float(steps[steps > 1e-6].min()) if np.any(steps > 1e-6) else 1.0 / 30.0
     step = max(step, 1.0 / _GLTF_MAX_RATE)
     frame_count = round((end - start) / step) + 1
+    if frame_count > _GLTF_MAX_FRAMES:
+        raise InputError(
+            f"{path}: the animation's keys span {end - start:g} s, {frame_count} frames at {1 / step:g} per second; "
+            f"more than {_GLTF_MAX_FRAMES} is taken for a broken time accessor"
+        )
     times = start + step * np.arange(frame_count)
 
     joint_count = len(joint_nodes)
