@@ -778,7 +778,10 @@ def _read_usd_skeleton(path: Path, stage, skeleton_path: str | None) -> LogicSke
             raise InputError(
                 f"{where}: neither restTransforms nor bindTransforms has one matrix per joint ({joint_count})"
             )
-        rest = local_from_world(_gf_to_column(bind_attr), parents)
+        bind = _gf_to_column(bind_attr)
+        if not (np.abs(np.linalg.det(bind[:, :3, :3])) > 1e-12).all():
+            raise InputError(f"{where}: a bind transform is singular (or not finite); no rest pose follows from it")
+        rest = local_from_world(bind, parents)
     if not np.isfinite(rest).all():
         raise InputError(f"{where}: a rest or bind transform is not finite")
 
@@ -794,6 +797,7 @@ def _read_usd_skeleton(path: Path, stage, skeleton_path: str | None) -> LogicSke
                     f"{_USD_MAX_FRAMES} frames (taken for a broken range)"
                 )
             times = [Usd.TimeCode(float(t)) for t in range(math.floor(start), math.floor(end) + 1)]
+            times = times or [Usd.TimeCode(start)]  # an end before the start: the one time code given
         else:
             samples = list(anim_query.GetJointTransformTimeSamples())
             times = [Usd.TimeCode(float(t)) for t in samples] or [Usd.TimeCode.Default()]

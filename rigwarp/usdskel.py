@@ -210,11 +210,22 @@ def _define_polygon_mesh(stage: Usd.Stage, path: Sdf.Path, points: np.ndarray, p
 
 
 def _part_values(primvar: Primvar, part: PartGeometry) -> tuple[np.ndarray, np.ndarray | None, str]:
-    """``(values, indices or None, interpolation)`` of a mesh primvar restricted to a part."""
+    """``(values, indices or None, interpolation)`` of a mesh primvar restricted to a part.
+
+    Repeated values are written once and indexed (nvidia_usd_validate's IndexedPrimvarChecker asks for
+    it: glTF UVs repeat wherever a seam splits a vertex); exact equality only, so nothing is lost.
+    """
     if primvar.interpolation == "vertex":
-        return np.asarray(primvar.values)[part.vertex_ids], None, UsdGeom.Tokens.vertex
-    used, indices = np.unique(np.asarray(primvar.indices)[part.corner_ids], return_inverse=True)
-    return np.asarray(primvar.values)[used], indices.astype(np.int32), UsdGeom.Tokens.faceVarying
+        values, indices, interpolation = np.asarray(primvar.values)[part.vertex_ids], None, UsdGeom.Tokens.vertex
+    else:
+        used, indices = np.unique(np.asarray(primvar.indices)[part.corner_ids], return_inverse=True)
+        values, interpolation = np.asarray(primvar.values)[used], UsdGeom.Tokens.faceVarying
+    unique, inverse = (values, None) if len(values) == 0 else np.unique(values, axis=0, return_inverse=True)
+    if len(unique) == len(values):
+        return values, None if indices is None else indices.astype(np.int32), interpolation
+    inverse = inverse.reshape(-1)
+    indices = inverse if indices is None else inverse[indices.reshape(-1)]
+    return unique, indices.astype(np.int32), interpolation
 
 
 def _write_primvars(usd_mesh: UsdGeom.Mesh, mesh: Mesh, part: PartGeometry, normals: Primvar) -> None:

@@ -321,6 +321,57 @@ def test_cli_bad_files_exit_2_with_one_line(tmp_path, capsys, name):
     assert not (tmp_path / "out.usda").exists()
 
 
+# ------------------------------------------------------------------------------------ fuzzed readers
+
+# Inputs per format: a few seconds each (a crate file claiming a huge value can take pxr seconds to
+# refuse, so USDC gets fewer). benchmarks/fuzz_readers.py runs the same fuzzer for 100,000 per format.
+FUZZ_INPUTS = {"stl": 300, "off": 300, "gltf": 200, "glb": 200, "usda": 300, "usdc": 40}
+
+
+@pytest.mark.parametrize("name", sorted(FUZZ_INPUTS))
+def test_fuzzed_files_load_or_fail_with_one_line(name):
+    """Feed a few hundred mutated files of each format to its readers: each loads or fails with one line naming it."""
+    from benchmarks.fuzz_readers import fuzz
+
+    results = _quiet(fuzz, [name], inputs=FUZZ_INPUTS[name], seconds=None, seed=11, input_limit=60.0)
+    for reader, stats in results[name].items():
+        counts = stats.counts
+        assert sum(counts.values()) == FUZZ_INPUTS[name], reader
+        assert counts["crash"] == counts["bad message"] == counts["hang"] == 0, (reader, counts, stats.crashes[:3])
+        assert counts["ok"] > 0 and counts["error"] > 0, (reader, counts)  # mutations both keep and break files
+
+
+def test_gltf_missing_texture_warns_and_missing_buffer_fails(tmp_path):
+    """A glTF whose image file is absent loads with a warning naming it; with its .bin absent it fails in one line."""
+    import json
+    import re
+
+    from benchmarks.fuzz_readers import GLTF_BIN, GLTF_IMAGE, gltf_seed
+
+    from rigwarp.skeleton_io import load_skeleton
+
+    document, blob = gltf_seed()
+    path = tmp_path / "seed.gltf"
+    path.write_text(json.dumps(document))
+    (tmp_path / GLTF_BIN).write_bytes(blob)
+    image = tmp_path / GLTF_IMAGE
+    with pytest.warns(UserWarning, match=re.escape(f"texture {image} is missing")):
+        mesh = load_mesh(path)
+    (material,) = mesh.materials
+    assert material.base_color_texture is None  # the missing file
+    assert material.normal_texture is not None and material.normal_texture.data[:4] == b"\x89PNG"  # the embedded one
+    image.write_bytes(material.normal_texture.data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (material,) = load_mesh(path).materials
+    assert material.base_color_texture.path == image
+    (tmp_path / GLTF_BIN).unlink()
+    for load in (load_mesh, load_skeleton):
+        with pytest.raises(InputError) as caught:
+            _quiet(load, path)
+        assert str(path) in str(caught.value) and "\n" not in str(caught.value)
+
+
 def test_cli_wrong_limbs_and_cuda_fallback(tmp_path, capsys, mannequin):
     """Bad --limbs stop `rigwarp rig` with one line each; --device cuda without a GPU warns and runs on the CPU."""
     import warp as wp

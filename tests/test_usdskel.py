@@ -576,7 +576,7 @@ def test_cesium_man_usd_keeps_texture_and_uvs(shared_data, tmp_path):
     out = write_usd(tmp_path / "cesium.usda", rig, mesh, weights=_make_weights(len(mesh.vertices)))
     stage = Usd.Stage.Open(str(out))
     usd_mesh = UsdGeom.Mesh(stage.GetDefaultPrim().GetChild("Mesh"))
-    st = np.asarray(UsdGeom.PrimvarsAPI(usd_mesh).GetPrimvar("st").Get())
+    st = np.asarray(UsdGeom.PrimvarsAPI(usd_mesh).GetPrimvar("st").ComputeFlattened())  # indexed where values repeat
     np.testing.assert_allclose(st, mesh.uv_sets["st"].values, atol=1e-6)
     np.testing.assert_allclose(np.asarray(usd_mesh.GetNormalsAttr().Get()), mesh.normals.values, atol=1e-6)
     material, _ = UsdShade.MaterialBindingAPI(usd_mesh.GetPrim()).ComputeBoundMaterial()
