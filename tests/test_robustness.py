@@ -347,7 +347,6 @@ def test_gltf_missing_texture_warns_and_missing_buffer_fails(tmp_path):
     import re
 
     from benchmarks.fuzz_readers import GLTF_BIN, GLTF_IMAGE, gltf_seed
-
     from rigwarp.skeleton_io import load_skeleton
 
     document, blob = gltf_seed()
