@@ -457,6 +457,8 @@ def _read_usd_stage(path: Path, stage) -> tuple[None, None, str, float | None, d
     if not vertices_list:
         raise InputError(f"{path}: the stage holds no UsdGeom.Mesh with triangles")
     up_axis = str(UsdGeom.GetStageUpAxis(stage))
+    if up_axis not in ("Y", "Z"):
+        raise InputError(f"{path}: the stage's upAxis is {up_axis!r}; USD allows 'Y' or 'Z'")
     meters = UsdGeom.GetStageMetersPerUnit(stage) if stage.HasAuthoredMetadata("metersPerUnit") else None
     corner_total = sum(len(c) for c in corners_list)
 

@@ -153,7 +153,10 @@ def _usd_up_axis(path: Path) -> str:
 
     from .mesh_io import open_usd_stage
 
-    return str(UsdGeom.GetStageUpAxis(open_usd_stage(path))).upper()
+    axis = str(UsdGeom.GetStageUpAxis(open_usd_stage(path))).upper()
+    if axis not in UP_AXES:
+        raise InputError(f"{path}: the stage's upAxis is {axis!r}; USD allows 'Y' or 'Z'")
+    return axis
 
 
 # -------------------------------------------------------------------------------------------- up axis
@@ -779,7 +782,7 @@ def _read_usd_skeleton(path: Path, stage, skeleton_path: str | None) -> LogicSke
                 f"{where}: neither restTransforms nor bindTransforms has one matrix per joint ({joint_count})"
             )
         bind = _gf_to_column(bind_attr)
-        if not (np.abs(np.linalg.det(bind[:, :3, :3])) > 1e-12).all():
+        if not (np.abs(np.linalg.det(bind)) > 1e-12).all():  # the whole 4x4: its last row may be anything
             raise InputError(f"{where}: a bind transform is singular (or not finite); no rest pose follows from it")
         rest = local_from_world(bind, parents)
     if not np.isfinite(rest).all():

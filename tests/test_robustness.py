@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -369,6 +370,30 @@ def test_gltf_missing_texture_warns_and_missing_buffer_fails(tmp_path):
         with pytest.raises(InputError) as caught:
             _quiet(load, path)
         assert str(path) in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_usd_fuzz_findings_are_one_line_errors(tmp_path):
+    """A stage with upAxis 'Y ' and one whose bind transform is singular only as 4x4 fail with one line naming them."""
+    from benchmarks.fuzz_readers import usd_seeds
+    from rigwarp.skeleton_io import load_skeleton
+
+    text = usd_seeds()[0].decode()
+    cases = {
+        "axis.usda": text.replace('upAxis = "Y"', 'upAxis = "Y "'),
+        # No restTransforms, so the rest pose comes from inverting the bind transforms; one has a zero last row.
+        "bind.usda": re.sub(r"uniform matrix4d\[\] restTransforms = \[.*?\]\n", "", text, flags=re.S).replace(
+            "( (1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0.5, 0, 1) )",
+            "( (1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 0) )",
+            1,
+        ),
+    }
+    for name, content in cases.items():
+        assert content != text, name
+        path = tmp_path / name
+        path.write_text(content)
+        with pytest.raises(InputError) as caught:
+            _quiet(load_skeleton, path)
+        assert str(path) in str(caught.value) and "\n" not in str(caught.value), name
 
 
 def test_cli_wrong_limbs_and_cuda_fallback(tmp_path, capsys, mannequin):
