@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -319,6 +320,80 @@ def test_cli_bad_files_exit_2_with_one_line(tmp_path, capsys, name):
     assert main(["--debug", *argv]) == 2
     assert "Traceback" in capsys.readouterr().err
     assert not (tmp_path / "out.usda").exists()
+
+
+# ------------------------------------------------------------------------------------ fuzzed readers
+
+# Inputs per format: a few seconds each (a crate file claiming a huge value can take pxr seconds to
+# refuse, so USDC gets fewer). benchmarks/fuzz_readers.py runs the same fuzzer for 100,000 per format.
+FUZZ_INPUTS = {"stl": 300, "off": 300, "gltf": 200, "glb": 200, "usda": 300, "usdc": 40}
+
+
+@pytest.mark.parametrize("name", sorted(FUZZ_INPUTS))
+def test_fuzzed_files_load_or_fail_with_one_line(name):
+    """Feed a few hundred mutated files of each format to its readers: each loads or fails with one line naming it."""
+    from benchmarks.fuzz_readers import fuzz
+
+    results = _quiet(fuzz, [name], inputs=FUZZ_INPUTS[name], seconds=None, seed=11, input_limit=60.0)
+    for reader, stats in results[name].items():
+        counts = stats.counts
+        assert sum(counts.values()) == FUZZ_INPUTS[name], reader
+        assert counts["crash"] == counts["bad message"] == counts["hang"] == 0, (reader, counts, stats.crashes[:3])
+        assert counts["ok"] > 0 and counts["error"] > 0, (reader, counts)  # mutations both keep and break files
+
+
+def test_gltf_missing_texture_warns_and_missing_buffer_fails(tmp_path):
+    """A glTF whose image file is absent loads with a warning naming it; with its .bin absent it fails in one line."""
+    import json
+    import re
+
+    from benchmarks.fuzz_readers import GLTF_BIN, GLTF_IMAGE, gltf_seed
+    from rigwarp.skeleton_io import load_skeleton
+
+    document, blob = gltf_seed()
+    path = tmp_path / "seed.gltf"
+    path.write_text(json.dumps(document))
+    (tmp_path / GLTF_BIN).write_bytes(blob)
+    image = tmp_path / GLTF_IMAGE
+    with pytest.warns(UserWarning, match=re.escape(f"texture {image} is missing")):
+        mesh = load_mesh(path)
+    (material,) = mesh.materials
+    assert material.base_color_texture is None  # the missing file
+    assert material.normal_texture is not None and material.normal_texture.data[:4] == b"\x89PNG"  # the embedded one
+    image.write_bytes(material.normal_texture.data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (material,) = load_mesh(path).materials
+    assert material.base_color_texture.path == image
+    (tmp_path / GLTF_BIN).unlink()
+    for load in (load_mesh, load_skeleton):
+        with pytest.raises(InputError) as caught:
+            _quiet(load, path)
+        assert str(path) in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_usd_fuzz_findings_are_one_line_errors(tmp_path):
+    """A stage with upAxis 'Y ' and one whose bind transform is singular only as 4x4 fail with one line naming them."""
+    from benchmarks.fuzz_readers import usd_seeds
+    from rigwarp.skeleton_io import load_skeleton
+
+    text = usd_seeds()[0].decode()
+    cases = {
+        "axis.usda": text.replace('upAxis = "Y"', 'upAxis = "Y "'),
+        # No restTransforms, so the rest pose comes from inverting the bind transforms; one has a zero last row.
+        "bind.usda": re.sub(r"uniform matrix4d\[\] restTransforms = \[.*?\]\n", "", text, flags=re.S).replace(
+            "( (1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0.5, 0, 1) )",
+            "( (1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 0) )",
+            1,
+        ),
+    }
+    for name, content in cases.items():
+        assert content != text, name
+        path = tmp_path / name
+        path.write_text(content)
+        with pytest.raises(InputError) as caught:
+            _quiet(load_skeleton, path)
+        assert str(path) in str(caught.value) and "\n" not in str(caught.value), name
 
 
 def test_cli_wrong_limbs_and_cuda_fallback(tmp_path, capsys, mannequin):
