@@ -303,7 +303,7 @@ def skin_weights(
                 table[bone_count + 1 :, core[1]] = True
                 allowed, part = table, np.where(core[0] > 0, part + bone_count + 1, part)
             allowed = (allowed, part)
-        smoothed_indices, smoothed_weights = _smooth_on_surface(
+        indices, weights = _smooth_on_surface(
             vertices,
             np.asarray(mesh.faces),
             indices,
@@ -312,11 +312,6 @@ def skin_weights(
             smoothing * _extent(mesh, vertices),
             allowed=allowed,
         )
-        # A vertex whose smoothed weight all lies on joints its part may not take (a loose piece, an
-        # eye, whose neighbours on the surface belong to another part) keeps its binding unsmoothed.
-        emptied = ~(smoothed_weights.sum(axis=1) > 0)
-        smoothed_indices[emptied], smoothed_weights[emptied] = indices[emptied], weights[emptied]
-        indices, weights = smoothed_indices, smoothed_weights
     return indices, weights
 
 
@@ -842,7 +837,9 @@ def _smooth_on_surface(
         table, part = allowed
         keep = table[part][:, used]
         smoothed = np.where(keep, smoothed, 0.0)
-        smoothed = np.where(keep.any(axis=1, keepdims=True), smoothed, dense)  # nothing allowed: unsmoothed
+        # Nothing allowed left (no allowed joint, or none whose weight diffused there: a loose piece,
+        # an eye, on no surface shared with its own part): the vertex keeps its binding unsmoothed.
+        smoothed = np.where((smoothed > 0).any(axis=1, keepdims=True), smoothed, dense)
     smoothed = np.where(smoothed >= _PRUNE_WEIGHT * smoothed.max(axis=1, keepdims=True), smoothed, 0.0)
     if len(used) < slots:  # fewer joints than slots in all: pad, the padding is filled by _finish_rows
         smoothed = np.pad(smoothed, ((0, 0), (0, slots - len(used))))

@@ -80,3 +80,21 @@ def test_cesiumman_head_moves_rigidly_with_the_cmu_skeleton(cesium_inputs):
     check = cmu_head_check(character, SHARED_DATA / CMU_BVH, stride=16, device="cpu")
     assert check["arm_weighted"] == 0, check
     assert check["max"] <= 0.3, check
+
+
+def test_every_vertex_keeps_weight_where_its_part_gets_none_by_smoothing(tmp_path):
+    """The m2m mannequin's loose pieces share no surface with their own part: they keep their binding unsmoothed."""
+    import warnings
+
+    from rigwarp.pipeline import rig_to_usd
+    from tests.conftest import SHARED_DATA
+
+    mesh_path = SHARED_DATA / "characters" / "mesh2motion" / "m2m_quaternius_mannequin_male.glb"
+    bvh = SHARED_DATA / "bvh" / "misc" / "test_mocapbank.bvh"
+    if not (mesh_path.is_file() and bvh.is_file()):
+        pytest.skip(f"the m2m mannequin or test_mocapbank.bvh not found under {SHARED_DATA}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the mannequin has holes (winding test)
+        # 1 % voxels, as the batch test rigs it: the coarser grid leaves pieces of the part unconnected.
+        result = rig_to_usd(mesh_path, bvh, tmp_path / "mannequin.usdc", voxel_size=0.01, device="cpu")
+    assert np.all(result.joint_weights.sum(axis=1) > 0.99)
