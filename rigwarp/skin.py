@@ -110,8 +110,10 @@ _NEGLIGIBLE_WEIGHT = 1e-4
 _SOLVE_COLUMNS = 4  # right-hand sides per SuperLU solve (the smoothing's joints)
 _POINT_CHUNK = 1 << 16  # vertices per chunk in the Euclidean point-to-segment distances
 # A head is a rigid knob on a stalk where the narrowest section of its chain is at most this share of
-# the thickness (inscribed radius) on both sides of it (CesiumMan's helmet on its neck: 0.3); a
-# human neck is ~0.7 of the head's, and there the geodesic weights are left as they are.
+# the thickness (inscribed radius) on both sides of it (CesiumMan's helmet on its neck: 0.3). Measured
+# with rigid_head on and off over all nine characters of bench_skin (true joints, mean / p95 % height):
+# it helps makehuman 0.235/1.301 -> 0.115/0.565, spacesuit 0.186/0.901 -> 0.127/0.569, cesiumman and
+# the witch; it leaves the other five within 0.001 % mean (the head is not a knob there, or not found).
 _NECK_RATIO = 0.5
 
 

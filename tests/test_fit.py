@@ -450,7 +450,7 @@ def test_fit_keeps_every_joint_of_cesiumman_inside_the_body(cesiumman_skeleton, 
 
 
 def test_fit_refined_sets_the_hip_joints_as_far_apart_as_the_logic_skeleton():
-    """Leg curves that meet at the crotch put arc-length hip joints too close; refined spreads them to the logic width."""
+    """Leg curves meeting at the crotch put arc-length hips too close; refined spreads them to the logic width."""
     geometric, tips = build_geometric(
         {
             "spine": [HIP, (0.0, 1.4, 0.0)],
