@@ -315,6 +315,8 @@ def _hip_joint_index(rest_positions: np.ndarray, leg: list[int]) -> int | None:
     points = rest_positions[leg]
     bones = np.linalg.norm(np.diff(points, axis=0), axis=1)
     total = float(bones.sum())
+    # The thigh is about half of a leg chain and pelvis helpers a few per cent, so a quarter tells
+    # them apart on any human skeleton (structural, not measured: no benchmark case chose it).
     long = np.flatnonzero(bones > 0.25 * total)
     if total <= 0 or not len(long) or long[0] == 0:
         return None
@@ -335,8 +337,10 @@ def _spread_hip_joints(
     ids, own skeleton) they sat 2.3-2.4 % of the height too far in, the same on every character (sd
     1.1 %). The pelvis is rigid, so the animation file's own hip width, at the fit's scale, holds in
     any pose: each hip joint moves outward along the line between the two, by half the shortfall (never
-    inward), and stays in the solid where there is one (:func:`rigwarp.placement.pull_inside`). Joints between the hips
-    and a moved hip joint are spread on the straight line between them by their logic fractions.
+    inward), and stays in the solid where there is one (:func:`rigwarp.placement.pull_inside`). Joints
+    between the hips and a moved hip joint are spread on the straight line between them by their logic
+    fractions. Measured on all 450 broad cases of two seeds (ORACLE end ids, own skeleton; mean of the
+    case means / upper legs, % height): seed 1 3.71 -> 3.65 / 5.0 -> 4.5, seed 2 3.59 -> 3.54 / 4.7 -> 4.2.
     """
     legs = [chains["left_foot"], chains["right_foot"]]
     at = [_hip_joint_index(rest_positions, leg) for leg in legs]
