@@ -763,33 +763,64 @@ def _extent_of(vertices: np.ndarray) -> float:
     return extent if extent > 0 else 1.0
 
 
-def _cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> tuple[scipy.sparse.csc_matrix, np.ndarray]:
-    """Cotangent stiffness ``L`` (V, V) (positive semi-definite, rows summing to 0) and lumped mass (V,).
+def _cotangent_weights(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Half-edge cotangent weights and vertex masses of a triangle mesh.
 
-    Cotangents are clamped at 0 (obtuse angles would make off-diagonal weights positive and let
-    diffusion go below 0) and degenerate triangles give none; the mass is a third of the area of the
-    triangles around each vertex, floored so unused or degenerate vertices keep a solvable row.
+    Returns ``i``, ``j`` (3F,) int64, the two ends of the edge opposite each triangle corner, ``cot``
+    (3F,) float64, half the corner's cotangent clamped to [0, 5e5] (0 for degenerate triangles; an
+    obtuse corner would make the off-diagonal weight positive and let diffusion go below 0), and the
+    lumped ``mass`` (V,) [mesh units^2], a third of the area of the triangles around each vertex,
+    floored so unused or degenerate vertices keep a solvable row.
     """
     vertex_count = len(vertices)
     corners = vertices[faces]  # (F, 3, 3)
-    rows, cols, values = [], [], []
-    for k in range(3):
-        i, j, o = faces[:, (k + 1) % 3], faces[:, (k + 2) % 3], corners[:, k]
-        a = corners[:, (k + 1) % 3] - o
-        b = corners[:, (k + 2) % 3] - o
-        cross = np.linalg.norm(np.cross(a, b), axis=1)
-        cot = np.einsum("ij,ij->i", a, b) / np.maximum(cross, 1e-30)
-        cot = np.where(cross > 1e-30, np.clip(cot, 0.0, 1e6), 0.0) * 0.5
-        rows += [i, j]
-        cols += [j, i]
-        values += [cot, cot]
-    rows, cols, values = np.concatenate(rows), np.concatenate(cols), np.concatenate(values)
-    off = scipy.sparse.coo_matrix((-values, (rows, cols)), shape=(vertex_count, vertex_count)).tocsr()
-    laplacian = off - scipy.sparse.diags(np.asarray(off.sum(axis=1)).ravel())
-    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
-    mass = np.bincount(faces.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=vertex_count)
+    a = corners[:, [1, 2, 0]] - corners  # corner k -> corner k + 1
+    b = corners[:, [2, 0, 1]] - corners  # corner k -> corner k + 2
+    # One cross product per triangle (its three corners' are the same up to rounding): |a x b| = 2 area.
+    a0, b0 = a[:, 0], b[:, 0]
+    cross = np.sqrt(
+        (a0[:, 1] * b0[:, 2] - a0[:, 2] * b0[:, 1]) ** 2
+        + (a0[:, 2] * b0[:, 0] - a0[:, 0] * b0[:, 2]) ** 2
+        + (a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]) ** 2
+    )
+    dots = np.einsum("fkc,fkc->fk", a, b)  # (F, 3)
+    valid = cross > 1e-30
+    cot = np.where(valid[:, None], np.clip(dots / np.where(valid, cross, 1.0)[:, None], 0.0, 1e6), 0.0) * 0.5
+    i = faces[:, [1, 2, 0]].T.reshape(-1).astype(np.int64)
+    j = faces[:, [2, 0, 1]].T.reshape(-1).astype(np.int64)
+    mass = np.bincount(faces.reshape(-1), weights=np.repeat(cross / 6.0, 3), minlength=vertex_count)
     floor = 1e-6 * max(float(mass.mean()), 1e-30)
-    return laplacian.tocsc(), np.maximum(mass, floor)
+    return i, j, cot.T.reshape(-1), np.maximum(mass, floor)
+
+
+def _cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> tuple[scipy.sparse.csc_matrix, np.ndarray]:
+    """Cotangent stiffness ``L`` (V, V) (positive semi-definite, rows summing to 0) and lumped mass (V,).
+
+    Weights and masses as :func:`_cotangent_weights` gives them.
+    """
+    vertex_count = len(vertices)
+    i, j, cot, mass = _cotangent_weights(vertices, faces)
+    rows = np.concatenate([i, j, i, j])
+    cols = np.concatenate([j, i, i, j])
+    values = np.concatenate([-cot, -cot, cot, cot])
+    laplacian = scipy.sparse.csc_matrix((values, (rows, cols)), shape=(vertex_count, vertex_count))
+    return laplacian, mass
+
+
+def _heat_system(vertices: np.ndarray, faces: np.ndarray, t: float) -> tuple[scipy.sparse.csc_matrix, np.ndarray]:
+    """``M + t L`` (V, V) CSC of the implicit heat step and the lumped mass ``M`` (V,), assembled at once.
+
+    ``t`` [mesh units^2]; ``L`` and ``M`` as in :func:`_cotangent_laplacian` (one sparse conversion
+    instead of building ``L`` and adding the diagonal).
+    """
+    vertex_count = len(vertices)
+    i, j, cot, mass = _cotangent_weights(vertices, faces)
+    diagonal = np.arange(vertex_count)
+    rows = np.concatenate([i, j, i, j, diagonal])
+    cols = np.concatenate([j, i, i, j, diagonal])
+    scaled = t * cot
+    values = np.concatenate([-scaled, -scaled, scaled, scaled, mass])
+    return scipy.sparse.csc_matrix((values, (rows, cols)), shape=(vertex_count, vertex_count)), mass
 
 
 def _smooth_on_surface(
@@ -811,44 +842,45 @@ def _smooth_on_surface(
     non-negative weights and zero row sums, so the result stays >= 0 and every row still sums to 1.
     """
     vertex_count, slots = indices.shape
-    used = np.unique(indices[weights > 0])
+    positive = weights > 0  # a row names each joint once, so its positive slots fill distinct columns
+    used = np.unique(indices[positive])
     column = np.full(joint_count, -1, dtype=np.int64)
     column[used] = np.arange(len(used))
-    positive = weights > 0  # a row names each joint once, so its positive slots fill distinct columns
     dense = np.zeros((vertex_count, len(used)))
     dense[np.nonzero(positive)[0], column[indices[positive]]] = weights[positive]
-    laplacian, mass = _cotangent_laplacian(vertices, faces)
-    system = scipy.sparse.diags(mass) + (0.5 * width * width) * laplacian
+    system, mass = _heat_system(vertices, faces, 0.5 * width * width)
     # The system is symmetric positive definite: a symmetric fill-reducing ordering keeps the factor sparse.
-    factor = scipy.sparse.linalg.splu(system.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    factor = scipy.sparse.linalg.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
     right = mass[:, None] * dense
     # SuperLU's solve with many right-hand sides at once runs out of cache: a few columns at a time
     # is 2-3x faster on MakeHuman (32 joints), with the same result.
-    smoothed = (
-        np.concatenate(
-            [factor.solve(right[:, c : c + _SOLVE_COLUMNS]) for c in range(0, right.shape[1], _SOLVE_COLUMNS)], axis=1
-        )
-        if right.shape[1]
-        else right
-    )
+    smoothed = np.empty_like(right)
+    for c in range(0, right.shape[1], _SOLVE_COLUMNS):
+        smoothed[:, c : c + _SOLVE_COLUMNS] = factor.solve(right[:, c : c + _SOLVE_COLUMNS])
     # Diffusion reaches every vertex of a connected surface, with exponentially small weights far
     # away; below _PRUNE_WEIGHT a joint moves the vertex by under a thousandth of its own motion, so
     # it is dropped rather than left as a faint pull from across the body (a head vertex on an arm).
     if allowed is not None:
         # (table (P, J) bool, part (V,)): joint j may weigh on vertex v only if table[part[v], j].
         table, part = allowed
-        keep = table[part][:, used]
-        smoothed = np.where(keep, smoothed, 0.0)
+        smoothed *= table[:, used][part]  # the (P, U) table is small: gather its rows, not (V, J)
         # Nothing allowed left (no allowed joint, or none whose weight diffused there: a loose piece,
         # an eye, on no surface shared with its own part): the vertex keeps its binding unsmoothed.
-        smoothed = np.where((smoothed > 0).any(axis=1, keepdims=True), smoothed, dense)
-    smoothed = np.where(smoothed >= _PRUNE_WEIGHT * smoothed.max(axis=1, keepdims=True), smoothed, 0.0)
-    if len(used) < slots:  # fewer joints than slots in all: pad, the padding is filled by _finish_rows
-        smoothed = np.pad(smoothed, ((0, 0), (0, slots - len(used))))
-        used = np.concatenate([used, np.full(slots - len(used), -1)])
-    order = np.argsort(-smoothed, axis=1, kind="stable")[:, :slots]
-    top = np.take_along_axis(smoothed, order, axis=1)
-    new_indices = np.where(top > 0, used[order], -1)
+        empty = ~(smoothed > 0).any(axis=1)
+        smoothed[empty] = dense[empty]
+    smoothed[smoothed < _PRUNE_WEIGHT * smoothed.max(axis=1, keepdims=True)] = 0.0
+    # The N strongest of each row, strongest first, ties to the lower column (a stable sort of the
+    # row): only the positive entries (a few per row) are sorted, not the whole (V, U) array.
+    row, col = np.nonzero(smoothed > 0)
+    value = smoothed[row, col]
+    order = np.lexsort((col, -value, row))
+    row, col, value = row[order], col[order], value[order]
+    rank = np.arange(len(row)) - np.searchsorted(row, row)  # position within its row
+    kept = rank < slots
+    top = np.zeros((vertex_count, slots))
+    new_indices = np.full((vertex_count, slots), -1, dtype=np.int64)
+    top[row[kept], rank[kept]] = value[kept]
+    new_indices[row[kept], rank[kept]] = used[col[kept]]
     sums = top.sum(axis=1, keepdims=True)
     top = np.where(sums > 0, top / np.where(sums > 0, sums, 1.0), 0.0)
     return _finish_rows(new_indices, top, joint_count)
