@@ -1043,7 +1043,19 @@ def _point_polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.nda
 def _blend_rigid(
     indices: np.ndarray, weights: np.ndarray, share: np.ndarray, joint: int, joint_count: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Move ``share`` (V,) of every vertex's weight onto ``joint``; rows re-sorted, N strongest kept."""
+    """Move ``share`` (V,) of every vertex's weight onto ``joint``; rows re-sorted, N strongest kept.
+
+    Only the rows with a positive share change (the head's, a few percent of the mesh); the others
+    are returned as they are.
+    """
+    moved = share > 0
+    if not moved.all():
+        indices, weights = indices.copy(), weights.copy()
+        if moved.any():
+            indices[moved], weights[moved] = _blend_rigid(
+                indices[moved], weights[moved], share[moved], joint, joint_count
+            )
+        return indices, weights
     slots = indices.shape[1]
     ext_indices = np.concatenate([indices.astype(np.int64), np.full((len(indices), 1), joint)], axis=1)
     ext_weights = np.concatenate([weights * (1.0 - share[:, None]), share[:, None]], axis=1)
