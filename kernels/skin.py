@@ -424,3 +424,80 @@ def blend_weights_kernel(
     if sum32 > wp.float32(0.0):
         for s in range(slots):
             weights[v, s] = weights[v, s] / sum32
+
+
+OWNER_BONE_BITS: Final = 16
+"""Low bits of an owner key holding the bone id: ``key = distance << OWNER_BONE_BITS | bone``."""
+
+_BONE_BITS = wp.constant(OWNER_BONE_BITS)
+_BONE_MASK = wp.constant((1 << OWNER_BONE_BITS) - 1)
+
+
+@wp.kernel
+def seed_owner_keys_kernel(
+    pairs: wp.array[wp.int32],
+    values: wp.array[wp.int32],
+    bone_count: int,
+    key: wp.array[wp.int64],
+    stamp: wp.array[wp.int32],
+):
+    """Lower each seed voxel's owner key to ``(seed distance, bone)`` and mark the voxel queued for wave 1."""
+    tid = wp.tid()
+    pair = pairs[tid]
+    s = pair // bone_count
+    b = pair - s * bone_count
+    wp.atomic_min(key, s, (wp.int64(values[tid]) << wp.int64(_BONE_BITS)) | wp.int64(b))
+    stamp[s] = 1
+
+
+@wp.kernel
+def relax_owner_frontier_kernel(
+    frontier: wp.array[wp.int32],
+    solid_ijk: wp.array[wp.vec3i],
+    voxel_index: wp.array3d[wp.int32],
+    next_stamp: int,
+    key: wp.array[wp.int64],
+    stamp: wp.array[wp.int32],
+    next_frontier: wp.array[wp.int32],
+    next_count: wp.array[wp.int32],
+):
+    """One Bellman-Ford wave of the nearest-bone pass: relax the 26 neighbours of every frontier voxel.
+
+    A voxel's ``key`` packs its distance to its nearest bone (high bits) and that bone (low
+    :data:`OWNER_BONE_BITS` bits), so one integer ``atomic_min`` keeps the nearest bone, the lower
+    id on ties: adding a step to the distance keeps the order of keys, so the relaxation converges
+    to the least (distance, bone) over all paths, whatever the thread order. That is each voxel's
+    nearest bone and exact distance, as the (voxel, bone) relaxation with one influence gives them,
+    with one entry per voxel instead of one per bone. A lowered voxel joins ``next_frontier`` once
+    (``stamp``, as in :func:`relax_frontier_kernel`).
+    """
+    tid = wp.tid()
+    s = frontier[tid]
+    k = key[s]
+    d = k >> wp.int64(_BONE_BITS)
+    b = k & wp.int64(_BONE_MASK)
+    ijk = solid_ijk[s]
+    for di in range(-1, 2):
+        for dj in range(-1, 2):
+            for dk in range(-1, 2):
+                t = voxel_id_at(voxel_index, ijk[0] + di, ijk[1] + dj, ijk[2] + dk)
+                if t >= 0 and t != s:
+                    step = wp.int64(step_length(wp.abs(di) + wp.abs(dj) + wp.abs(dk)))
+                    candidate = ((d + step) << wp.int64(_BONE_BITS)) | b
+                    if candidate < wp.atomic_min(key, t, candidate):
+                        if wp.atomic_max(stamp, t, next_stamp) < next_stamp:
+                            slot = wp.atomic_add(next_count, 0, 1)
+                            next_frontier[slot] = t
+
+
+@wp.kernel
+def unpack_owner_keys_kernel(key: wp.array[wp.int64], owner: wp.array[wp.int32], owner_distance: wp.array[wp.int32]):
+    """Split owner keys into the nearest bone (0 where none reached) and its distance (``DISTANCE_INFINITY``)."""
+    s = wp.tid()
+    d = key[s] >> wp.int64(_BONE_BITS)
+    if d >= wp.int64(_INFINITY):
+        owner[s] = 0
+        owner_distance[s] = _INFINITY
+    else:
+        owner[s] = wp.int32(key[s] & wp.int64(_BONE_MASK))
+        owner_distance[s] = wp.int32(d)

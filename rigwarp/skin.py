@@ -225,11 +225,9 @@ def skin_weights(
     owner = reach = owner_distance = None
     if (part_limit or rigid_head) and bone_count > 1:
         # First pass: each voxel's nearest bone (its body part); the second keeps bones to their parts.
-        nearest = _geodesic_distances(
-            seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, 1, device
+        owner, owner_distance = _voxel_owners(
+            seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, device
         )
-        owner, owner_distance = _voxel_owners(nearest, solid_count, bone_count, device)
-        del nearest
         if part_limit:
             reach = _bone_reach(rig, bone_joint)
     distance = _geodesic_distances(
@@ -658,8 +656,84 @@ def _geodesic_distances(
     return distance
 
 
-def _voxel_owners(distance: wp.array, solid_count: int, bone_count: int, device) -> tuple[wp.array, wp.array]:
-    """Nearest bone (S,) int32 of every solid voxel (lowest bone on ties; 0 where none reached), its distance (S,)."""
+def _voxel_owners(
+    seed_pairs: np.ndarray,
+    seed_values: np.ndarray,
+    solid_ijk_wp: wp.array,
+    voxel_index_wp: wp.array,
+    bone_count: int,
+    pair_count: int,
+    device,
+) -> tuple[wp.array, wp.array]:
+    """Nearest bone (S,) int32 of every solid voxel (lowest bone on ties; 0 where none reached), its distance (S,).
+
+    The distance is fixed point, ``DISTANCE_INFINITY`` where no bone reached. One (distance, bone)
+    key per voxel relaxed from the seeds (``relax_owner_frontier_kernel``): the same owners and
+    distances as :func:`_geodesic_distances` with one influence, at a bone count'th of its memory and
+    without a scan of every bone at every step.
+    """
+    solid_count = len(solid_ijk_wp)
+    if bone_count > (1 << _kernels.OWNER_BONE_BITS) - 1:  # too many bones for the key's low bits
+        return _voxel_owners_by_pairs(
+            seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, device
+        )
+    unreached = (_kernels.DISTANCE_INFINITY << _kernels.OWNER_BONE_BITS) | ((1 << _kernels.OWNER_BONE_BITS) - 1)
+    key = wp.full(solid_count, unreached, dtype=wp.int64, device=device)
+    stamp = wp.zeros(solid_count, dtype=wp.int32, device=device)
+    count = 0
+    frontier = wp.empty(solid_count, dtype=wp.int32, device=device)
+    next_frontier = wp.empty(solid_count, dtype=wp.int32, device=device)
+    if len(seed_pairs):
+        wp.launch(
+            _kernels.seed_owner_keys_kernel,
+            dim=len(seed_pairs),
+            inputs=[
+                wp.array(seed_pairs, dtype=wp.int32, device=device),
+                wp.array(seed_values, dtype=wp.int32, device=device),
+                bone_count,
+            ],
+            outputs=[key, stamp],
+            device=device,
+        )
+        seed_voxels = np.unique(seed_pairs // bone_count).astype(np.int32)
+        count = len(seed_voxels)
+        wp.copy(frontier, wp.array(seed_voxels, dtype=wp.int32, device=device), count=count)
+    next_count = wp.zeros(1, dtype=wp.int32, device=device)
+    wave = 1
+    while count > 0:
+        next_count.zero_()
+        wp.launch(
+            _kernels.relax_owner_frontier_kernel,
+            dim=count,
+            inputs=[frontier, solid_ijk_wp, voxel_index_wp, wave + 1],
+            outputs=[key, stamp, next_frontier, next_count],
+            device=device,
+        )
+        count = int(next_count.numpy()[0])  # (synchronization point!)
+        frontier, next_frontier = next_frontier, frontier
+        wave += 1
+    owner = wp.empty(solid_count, dtype=wp.int32, device=device)
+    owner_distance = wp.empty(solid_count, dtype=wp.int32, device=device)
+    wp.launch(
+        _kernels.unpack_owner_keys_kernel, dim=solid_count, inputs=[key], outputs=[owner, owner_distance], device=device
+    )
+    return owner, owner_distance
+
+
+def _voxel_owners_by_pairs(
+    seed_pairs: np.ndarray,
+    seed_values: np.ndarray,
+    solid_ijk_wp: wp.array,
+    voxel_index_wp: wp.array,
+    bone_count: int,
+    pair_count: int,
+    device,
+) -> tuple[wp.array, wp.array]:
+    """:func:`_voxel_owners` from the (voxel, bone) relaxation with one influence (any bone count)."""
+    solid_count = len(solid_ijk_wp)
+    distance = _geodesic_distances(
+        seed_pairs, seed_values, solid_ijk_wp, voxel_index_wp, bone_count, pair_count, 1, device
+    )
     voxels = wp.array(np.arange(solid_count, dtype=np.int32), dtype=wp.int32, device=device)
     bones = wp.empty((solid_count, 1), dtype=wp.int32, device=device)
     bone_distance = wp.empty((solid_count, 1), dtype=wp.int32, device=device)
@@ -763,7 +837,9 @@ def _extent_of(vertices: np.ndarray) -> float:
     return extent if extent > 0 else 1.0
 
 
-def _cotangent_weights(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _cotangent_weights(
+    vertices: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Half-edge cotangent weights and vertex masses of a triangle mesh.
 
     Returns ``i``, ``j`` (3F,) int64, the two ends of the edge opposite each triangle corner, ``cot``

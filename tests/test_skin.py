@@ -381,6 +381,31 @@ def test_blend_weights_kernel_matches_the_formula_and_fills_rows_like_finish_row
     assert (np.diff(weights.numpy(), axis=1) <= 1e-7).all()
 
 
+def test_owner_keys_match_the_one_influence_pair_relaxation(device):
+    """Find every voxel's nearest bone and distance by packed keys exactly as the (voxel, bone) relaxation does."""
+    import warp as wp
+
+    from rigwarp.kernels import skin as skin_kernels
+    from rigwarp.skin import _index_solid, _voxel_owners, _voxel_owners_by_pairs
+
+    rng = np.random.default_rng(11)
+    occupancy = (rng.random((14, 12, 10)) < 0.7).astype(np.uint8)
+    voxel_index, solid_ijk = _index_solid(wp.array(occupancy, dtype=wp.uint8, device=device), device)
+    solid_count, bone_count = len(solid_ijk), 5
+    # Seeds on random voxels, several bones on some voxels, equal values for ties between bones.
+    voxels = rng.choice(solid_count, size=12, replace=False)
+    pairs = np.unique(voxels[:, None] * bone_count + rng.integers(0, bone_count, size=(12, 2))).astype(np.int32)
+    values = (rng.integers(0, 3, size=len(pairs)) * 512).astype(np.int32)
+    args = (pairs, values, solid_ijk, voxel_index, bone_count, solid_count * bone_count, device)
+    owner, distance = _voxel_owners(*args)
+    expected_owner, expected_distance = _voxel_owners_by_pairs(*args)
+    np.testing.assert_array_equal(owner.numpy(), expected_owner.numpy())
+    np.testing.assert_array_equal(distance.numpy(), expected_distance.numpy())
+    # Pieces of solid without a seed stay unreached: owner 0, infinite distance.
+    unreached = expected_distance.numpy() == skin_kernels.DISTANCE_INFINITY
+    assert (owner.numpy()[unreached] == 0).all()
+
+
 def test_solid_voxels_of_gathers_the_listed_grid_indices(device):
     """The seed voxels' grid indices are gathered on the device, equal to indexing the whole solid list."""
     import warp as wp
