@@ -36,9 +36,10 @@ Method of :func:`skin_weights`:
    0.5%, 0.75%, 1%, 1.5% and 2% that beat both baselines on every measure (mean, 95th percentile,
    area-weighted mean) on all three characters.
 
-5. Body parts (``part_limit``): a first pass with one influence gives each voxel its nearest bone
-   (its part); in the second a bone spreads only through its own part and its skeleton neighbours'
-   (parent and child bones), so the right thigh's bone never crosses into the touching left thigh,
+5. Body parts (``part_limit``): a first pass gives each voxel its nearest bone (its part), relaxing
+   one packed (distance, bone) key per voxel rather than a distance per bone (:func:`_voxel_owners`);
+   in the second a bone spreads only through its own part and its skeleton neighbours' (parent and
+   child bones), so the right thigh's bone never crosses into the touching left thigh,
    nor a shoulder's into the head. The same limit holds after smoothing.
 6. Rigid head (``rigid_head``, where ``rig.limb_joints`` names the head): where the solid narrows to a
    neck whose inscribed radius is at most half the head's, the head beyond it follows the head joint
