@@ -544,7 +544,7 @@ def _raise_fused_hip(
     upper = spine_length + _polyline_length(curves["head"][0])
     ratio = logic_legs / logic_upper if logic_upper > 0 else 0.0
     shift = fused_legs_shift(spine, spine_thickness, legs, upper, ratio, voxel_length=voxel_length)
-    if not 0.0 < shift < 0.5 * spine_length:
+    if not 0.0 < shift < spine_length:
         return
     cut, point, point_thickness = _point_at_length(spine, spine_thickness, shift)
     trunk = np.vstack([spine[:cut], point[None]])[::-1]

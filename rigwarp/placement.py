@@ -43,6 +43,8 @@ from .types import VoxelGrid
 __all__ = [
     "BEND_MIN_DEGREES",
     "BEND_SCALE",
+    "FUSED_LEGS_EXTREME",
+    "FUSED_LEGS_LONGEST",
     "FUSED_LEGS_RATIO",
     "HIP_DROP",
     "INSIDE_TOLERANCE",
@@ -184,6 +186,18 @@ def _thickness_minimum(radius: np.ndarray, window: np.ndarray, voxel_length: flo
 FUSED_LEGS_RATIO = 0.85
 """Legs shorter than this share of the logic skeleton's leg-to-upper-body proportion may have fused thighs."""
 
+FUSED_LEGS_EXTREME = 0.15
+"""Legs shorter than this share of the logic proportion are fused whatever their thickness says.
+
+Below it the legs' curves split near the feet (legs together, crossed in a walk) and the path up
+crosses ankles and knees, so the thickness test fails. It is half the smallest share of a pose
+without fused legs measured on the broad benchmark (0.31: the short-legged Kenney zombie with CMU's
+skeleton), so a short-legged character is not taken for fused legs. With ORACLE ends (seed 1, 442
+cases): own mean 3.65 -> 3.57 %, p95 12.5 -> 12.1 %; CMU 6.08 -> 6.05 %; mocapbank 4.88 -> 4.82 %."""
+
+FUSED_LEGS_LONGEST = 0.9
+"""Largest share of the spine path an extreme fusion may move the hip point up (the chest stays above)."""
+
 PELVIS_RISE = 0.15
 """Smallest rise of the thickness above the hip node, relative to it, that confirms fused thighs."""
 
@@ -215,6 +229,11 @@ def fused_legs_shift(
       pelvis's, by at least :data:`PELVIS_RISE` within ``s``, without first falling by more than
       :data:`PELVIS_DIP` (from a true junction of legs and spine it stays or falls toward the waist).
       This keeps a logic skeleton with longer legs than the body's from moving a good hip node.
+      The shift is then at most half the spine path.
+
+    Legs shorter than :data:`FUSED_LEGS_EXTREME` of the proportion are fused without the thickness
+    test (split near the feet, the path up crosses knees and ankles); the shift is then at most
+    :data:`FUSED_LEGS_LONGEST` of the spine path.
 
     Args:
         spine [mesh units]: Spine path from the hip node, shape (n, 3).
@@ -235,6 +254,10 @@ def fused_legs_shift(
     if len(spine) < 2 or not voxel_length > 0 or spine_thickness[0] <= 0:
         return 0.0
     along = arc_lengths(spine)
+    if leg_length / upper_length < FUSED_LEGS_EXTREME * logic_ratio:
+        return float(shift) if shift < FUSED_LEGS_LONGEST * along[-1] else 0.0
+    if shift >= 0.5 * along[-1]:
+        return 0.0
     count = int(min(shift, along[-1]) / voxel_length) + 1
     if count < 3:
         return 0.0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rigwarp.errors import InputError
-from rigwarp.placement import HIP_DROP, fused_legs_shift, hips_below_node, refine_fractions
+from rigwarp.placement import FUSED_LEGS_EXTREME, HIP_DROP, fused_legs_shift, hips_below_node, refine_fractions
 from rigwarp.types import VoxelGrid
 
 VOXEL = 0.25
@@ -141,7 +141,7 @@ def test_fused_legs_shift_accepts_the_dip_below_a_crotch_junction():
 
     def shift_for(dip: float) -> float:
         profile = list(np.linspace(1.0, 1.0 - dip, 8)) + [1.0 - dip] * 6 + list(np.linspace(1.0 - dip, 1.4, 10))
-        spine, thickness = _spine_with_thickness(profile + [1.4] * 40, step=step)
+        spine, thickness = _spine_with_thickness(profile + [1.4] * 60, step=step)
         return fused_legs_shift(spine, thickness, 6.0, 8.0, 1.2, voxel_length=step)
 
     assert shift_for(0.10) == pytest.approx((1.2 * 8.0 - 6.0) / 2.2)
@@ -229,3 +229,20 @@ def test_shoulder_on_torso_pulls_a_shoulder_off_the_body_toward_the_curve_should
     occupancy[9:15, 12:17, 9:11] = 1  # a torso wide at the shoulder level: the arm is fused there
     wide = SolidDistance(VoxelGrid(occupancy, np.zeros(3), 0.1))
     assert np.allclose(shoulder_on_torso(torso, 0.75, 0.3, elbow, curve_shoulder, solid=wide), [1.3, 1.5, 1.0])
+
+
+def test_fused_legs_shift_without_thickness_where_the_legs_split_at_the_feet():
+    """Legs a tenth as long as the logic proportion (split at the feet) move the hip point even over
+    a waist-like dip (the ankles and knees on the way up), by the shift that restores the proportion,
+    but a short leg above FUSED_LEGS_EXTREME of it over the same path does not, and the shift never
+    reaches the chest."""
+    profile = list(np.linspace(1.0, 0.5, 10)) + list(np.linspace(0.5, 1.6, 30)) + [1.6] * 60
+    spine, thickness = _spine_with_thickness(profile)
+    upper, ratio = 10.0, 1.2
+    legs = 0.1 * ratio * upper
+    shift = fused_legs_shift(spine, thickness, legs, upper, ratio, voxel_length=VOXEL)
+    assert (legs + shift) / (upper - shift) == pytest.approx(ratio)
+    above = 2.0 * FUSED_LEGS_EXTREME * ratio * upper
+    assert fused_legs_shift(spine, thickness, above, upper, ratio, voxel_length=VOXEL) == 0.0
+    short_spine, short_thickness = spine[:20], thickness[:20]
+    assert fused_legs_shift(short_spine, short_thickness, legs, upper, ratio, voxel_length=VOXEL) == 0.0
