@@ -194,6 +194,26 @@ def _cmd_inspect(args, say: _Printer) -> int:
 _SKINNING_METHODS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}  # --skinning -> skel:skinningMethod
 
 
+def rig_keywords(args) -> dict:
+    """The keywords of :func:`rigwarp.pipeline.rig_to_usd` that `rig`'s options give (all but the
+    mesh, skeleton, output and limbs), so `rigwarp pick`'s Rig button runs exactly what `rig` runs."""
+    return dict(
+        limb_joints=parse_pairs(args.limb_joint, "--limb-joint"),
+        joint_placement=args.joint_placement,
+        skeleton_up=args.skeleton_up,
+        voxel_size=args.voxel_size,
+        voxel_length=args.voxel_length,
+        max_voxels=args.max_voxels,
+        influences=args.influences,
+        frame_range=parse_frames(args.frames),
+        stride=args.stride,
+        animate=not args.no_motion,
+        debug_layer=args.debug_layer,
+        device=args.device,
+        skinning_method=_SKINNING_METHODS[args.skinning],
+    )
+
+
 def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> int:
     from .pipeline import rig_to_usd
 
@@ -211,20 +231,8 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
         skeleton if skeleton is not None else args.skeleton,
         args.output,
         limbs=limbs,
-        limb_joints=parse_pairs(args.limb_joint, "--limb-joint"),
-        joint_placement=args.joint_placement,
-        skeleton_up=args.skeleton_up,
-        voxel_size=args.voxel_size,
-        voxel_length=args.voxel_length,
-        max_voxels=args.max_voxels,
-        influences=args.influences,
-        frame_range=parse_frames(args.frames),
-        stride=args.stride,
-        animate=not args.no_motion,
-        debug_layer=args.debug_layer,
-        device=args.device,
+        **rig_keywords(args),
         on_stage=say.stage,
-        skinning_method=_SKINNING_METHODS[args.skinning],
     )
     rig = result.rig
     say(f"  {'total':<14} {sum(result.timings.values()) * 1000:9.1f} ms")
@@ -376,6 +384,12 @@ def _cmd_batch(args, say: _Printer) -> int:
             [{k: str(v) if k in ("mesh", "output") else v for k, v in dataclasses.asdict(r).items()} for r in rows]
         )
     return 1 if any(r.status == "failed" for r in rows) else 0
+
+
+def _cmd_pick(args, say: _Printer) -> int:
+    from .pick import serve_pick  # viser is imported in there, only for this command
+
+    return serve_pick(args, say)
 
 
 def _cmd_warmup(args, say: _Printer) -> int:
@@ -581,6 +595,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-voxels", type=int, default=512**3, help="largest grid of every row (default: 512^3)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
 
+    p = command("pick", "pick the five limbs on a local web page, then rig (pip install 'rigwarp[ui]')")
+    p.add_argument("mesh", help=_MESH_HELP)
+    p.add_argument("--skeleton", required=True, help="BVH, USD or glTF/GLB file with the logic skeleton (and motion)")
+    p.add_argument("-o", "--output", default=None, help="file the Rig button writes (default: MESH_rig.usda here)")
+    p.add_argument("--port", type=int, default=8080, help="port of the page (0: any free port)")
+    p.add_argument("--host", default="127.0.0.1", help="address to serve on (0.0.0.0: reachable from other machines)")
+    p.add_argument("--no-browser", action="store_true", help="serve the page without opening a browser")
+    _add_group_options(p)
+    _add_common(p)
+    _add_rig_options(p)  # the Rig button runs `rig` with them, and the command line it shows carries them
+
     p = command("warmup", "compile rigwarp's Warp kernels once (first run after an install)")
     p.add_argument("--device", default=None, help="Warp device: cpu, cuda or cuda:N (default: Warp's default)")
     p.add_argument("--strict-device", action="store_true", help="fail where the CUDA device asked for is absent")
@@ -598,6 +623,7 @@ def main(argv: list[str] | None = None) -> int:
         "render": _cmd_render,
         "batch": _cmd_batch,
         "warmup": _cmd_warmup,
+        "pick": _cmd_pick,
     }
     try:
         with warnings.catch_warnings():
