@@ -460,6 +460,8 @@ class _Page:
         mesh = self.session.mesh
         scene = self.server.scene
         scene.set_up_direction("+z" if mesh.up_axis == "Z" else "+y")
+        # No shadow pass: it doubles the drawing, and a browser without a GPU draws in software.
+        scene.configure_default_lights(cast_shadow=False)
         camera = front_view(mesh.vertices, mesh.up_axis)
         initial = self.server.initial_camera
         initial.position, initial.look_at, initial.up = camera.position, camera.look_at, camera.up
@@ -470,7 +472,6 @@ class _Page:
             faces=mesh.faces.astype(np.uint32),
             color=_MESH_COLOR,
             opacity=0.35,
-            side="double",
             cast_shadow=False,
             receive_shadow=False,
         )

@@ -258,7 +258,7 @@ class _Page:
         self.process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=self.log.open("w"), env=env)
         options = webdriver.ChromeOptions()
         options.binary_location = found[0]
-        for flag in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1280,900"):
+        for flag in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1200,650"):
             options.add_argument(flag)
         options.add_argument("--enable-unsafe-swiftshader")  # WebGL in software: no GPU in CI
         self.driver = webdriver.Chrome(options=options, service=Service(found[1]))
@@ -300,6 +300,15 @@ class _Page:
         ((u, v),) = project_to_screen(point[None], camera, width, height)
         assert 0 <= u < width and 0 <= v < height, (u, v, width, height)
         dx, dy = round(u - width / 2), round(v - height / 2)
+        # The click must land on the canvas itself, not on the control panel or a label over it.
+        found = self.driver.execute_script(
+            "const r = arguments[0].getBoundingClientRect();"
+            "return document.elementFromPoint(r.left + arguments[1], r.top + arguments[2]).tagName;",
+            canvas,
+            width / 2 + dx,
+            height / 2 + dy,
+        )
+        assert found == "CANVAS", f"({u:.0f}, {v:.0f}) on the page is covered by a {found}"
         ActionChains(self.driver).move_to_element_with_offset(canvas, dx, dy).click().perform()
 
     def button(self, label: str) -> None:
