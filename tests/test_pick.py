@@ -340,11 +340,13 @@ def _extracted(path: Path):
 
 
 def _visible(mesh, geometric, node: int, camera) -> bool:
-    """Whether the ray from the camera to end node ``node`` meets no mesh surface well before it."""
+    """Whether the sphere of end ``node`` shows in front of the mesh: the ray from the camera to the end
+    meets no surface before the sphere's front (its radius as the page draws it, see rigwarp.pick)."""
     target = geometric.positions[node]
+    radius = max(2.0 * geometric.voxel_length, 0.008 * float(np.ptp(mesh.vertices, axis=0).max()))
     hit = intersect_ray(mesh.vertices, mesh.faces, camera.position, target - camera.position)
     distance = np.linalg.norm(target - camera.position)
-    return hit is None or np.linalg.norm(hit - camera.position) > distance - 1.5 * geometric.voxel_length
+    return hit is None or np.linalg.norm(hit - camera.position) > distance - 0.7 * radius
 
 
 def _mesh_point_for(mesh, geometric, node: int, camera) -> np.ndarray:
@@ -456,20 +458,21 @@ def test_page_rigs_the_statue_the_automatic_labels_refuse(shared_data, tmp_path)
 
     def choose(mesh, geometric, proposal):
         assert not proposal.confident(DEFAULT_THRESHOLD)  # `rig` without --limbs stops here
-        # A labelling by plain geometric rules (not judged anatomically): the head is the highest
-        # end, the hands the two outermost ends in the upper half, the feet the two lowest ends
-        # above the pedestal, one each side of the head.
+        # A labelling by plain geometric rules over the ends seen from the front (not judged
+        # anatomically: the point is that the page rigs what `rig` refuses): the head is the highest
+        # end, each hand the highest end on its side of the statue's middle, each foot the lowest end
+        # on its side above the pedestal (the lowest 5% of the height).
         camera = front_view(mesh.vertices, mesh.up_axis)
         ends = np.array([n for n in geometric.end_nodes if _visible(mesh, geometric, n, camera)])
-        p = geometric.positions
-        head = int(ends[np.argmax(p[ends, 1])])
-        low, high = p[:, 1].min(), p[:, 1].max()
-        upper = ends[(p[ends, 1] > (low + high) / 2) & (ends != head)]
-        left_hand, right_hand = int(upper[np.argmax(p[upper, 0])]), int(upper[np.argmin(p[upper, 0])])
-        feet = ends[p[ends, 1] > low + 0.05 * (high - low)]
-        feet = feet[np.argsort(p[feet, 1])]
-        left_foot = int(next(n for n in feet if p[n, 0] > p[head, 0]))
-        right_foot = int(next(n for n in feet if p[n, 0] <= p[head, 0]))
+        x, y = geometric.positions[ends, 0], geometric.positions[ends, 1]
+        middle = float(np.median(mesh.vertices[:, 0]))
+        low, high = mesh.vertices[:, 1].min(), mesh.vertices[:, 1].max()
+        head = int(ends[np.argmax(y)])
+        sides = {"left": (x > middle) & (ends != head), "right": (x <= middle) & (ends != head)}
+        above = y > low + 0.05 * (high - low)
+        hands = {side: int(ends[m][np.argmax(y[m])]) for side, m in sides.items()}
+        feet = {side: int(ends[m & above][np.argmin(y[m & above])]) for side, m in sides.items()}
+        left_hand, right_hand, left_foot, right_foot = hands["left"], hands["right"], feet["left"], feet["right"]
         return {"head": head, "left_hand": left_hand, "right_hand": right_hand, "left_foot": left_foot,
                 "right_foot": right_foot}  # fmt: skip
 
