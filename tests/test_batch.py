@@ -215,6 +215,49 @@ def test_dask_batch_survives_a_killed_worker(shared_data, tmp_path):
     assert [r.status for r in again] == ["skipped"] * 4 + ["failed", "skipped"]
 
 
+def _busy_ray_workers() -> list[int]:
+    """Pids of Ray worker processes running a task now (Ray titles them ``ray::<task>``; idle ones ``ray::IDLE``)."""
+    pids = []
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(os.path.join(entry.path, "cmdline"), "rb") as handle:
+                title = handle.read().split(b"\0")[0]
+        except OSError:
+            continue
+        if title.startswith(b"ray::") and title != b"ray::IDLE" and b"rig_task" in title:
+            pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds Ray's workers through /proc")
+def test_ray_batch_survives_a_killed_worker(shared_data, tmp_path):
+    """Rig 6 shared rows on a local Ray cluster of 2 CPUs, SIGKILL a worker mid-row: Ray's retry redoes it."""
+    import signal
+
+    ray = pytest.importorskip("ray")
+    manifest = _cluster_manifest(shared_data, tmp_path)
+    ray.init(num_cpus=2, include_dashboard=False, configure_logging=False, log_to_driver=False)
+    killed: list[int] = []
+    try:
+
+        def kill_a_busy_worker(row) -> None:
+            if not killed:
+                busy = _busy_ray_workers()
+                if busy:
+                    os.kill(busy[0], signal.SIGKILL)
+                    killed.append(busy[0])
+
+        rows = run_batch(manifest, executor="ray", jobs=2, on_row=kill_a_busy_worker)
+    finally:
+        ray.shutdown()
+    assert killed, "no Ray worker was busy to kill"
+    assert not any("worker died" in r.message for r in rows), format_summary(rows)
+    _check_cluster_rows(rows, tmp_path)
+
+
 @pytest.mark.slow
 def test_local_batch_redoes_a_row_whose_worker_died(tmp_path, monkeypatch):
     """Rerun a row lost with its local worker process (BrokenProcessPool) alone in a fresh pool; fail it
