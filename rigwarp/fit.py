@@ -323,6 +323,13 @@ def _hip_joint_index(rest_positions: np.ndarray, leg: list[int]) -> int | None:
     return int(long[0])
 
 
+_HIPS_ACROSS_COS = 0.7
+"""The hip joints are spread only where the line between them is within about 45 degrees of square
+to the spine (cosine <= 0.7): the pelvis's axis. Thighs fused into one trunk put them one above the
+other, and spreading along that line moved a hip joint down the thigh (makehuman 01_01 frame 1466:
+upper leg 4.3 -> 8.0 %). ORACLE ends, seed 1: own mean 3.57 -> 3.55 %, mocapbank 4.82 -> 4.81 %."""
+
+
 def _spread_hip_joints(
     positions: np.ndarray,
     chains: dict[str, list[int]],
@@ -337,7 +344,8 @@ def _spread_hip_joints(
     ids, own skeleton) they sat 2.3-2.4 % of the height too far in, the same on every character (sd
     1.1 %). The pelvis is rigid, so the animation file's own hip width, at the fit's scale, holds in
     any pose: each hip joint moves outward along the line between the two, by half the shortfall (never
-    inward), and stays in the solid where there is one (:func:`rigwarp.placement.pull_inside`). Joints
+    inward), and stays in the solid where there is one (:func:`rigwarp.placement.pull_inside`); not
+    where that line runs along the spine (:data:`_HIPS_ACROSS_COS`). Joints
     between the hips and a moved hip joint are spread on the straight line between them by their logic
     fractions. Measured on all 450 broad cases of two seeds (ORACLE end ids, own skeleton; mean of the
     case means / upper legs, % height): seed 1 3.71 -> 3.65 / 5.0 -> 4.5, seed 2 3.59 -> 3.54 / 4.7 -> 4.2.
@@ -353,6 +361,10 @@ def _spread_hip_joints(
     across = positions[joints[0]] - positions[joints[1]]
     gap = float(np.linalg.norm(across))
     if not np.isfinite(gap) or gap <= 0 or gap >= width:
+        return
+    spine = chains["spine"]
+    up = positions[spine[1] if len(spine) > 1 else chains["head"][-1]] - positions[spine[0]]
+    if np.linalg.norm(up) > 0 and abs(across @ up) / (gap * np.linalg.norm(up)) > _HIPS_ACROSS_COS:
         return
     shift = 0.5 * (width - gap) * across / gap
     for leg, k, sign in zip(legs, at, (1.0, -1.0), strict=True):

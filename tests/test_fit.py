@@ -475,3 +475,27 @@ def test_fit_refined_sets_the_hip_joints_as_far_apart_as_the_logic_skeleton():
     mid = 0.5 * (refined.positions[left] + refined.positions[right])
     assert abs(mid[0]) < 1e-6
     assert refined.positions[left][0] > 0 > refined.positions[right][0]
+
+
+def test_hip_joints_are_not_spread_along_the_spine():
+    """Spreading widens the pelvis: hip joints one above the other (thighs fused into one trunk) stay put,
+    hip joints side by side move apart to the logic width."""
+    from types import SimpleNamespace
+
+    from rigwarp.fit import _spread_hip_joints
+
+    rest = np.array(
+        [[0, 1.0, 0], [0, 1.3, 0], [0.09, 0.98, 0], [-0.09, 0.98, 0], [0.09, 0.5, 0], [-0.09, 0.5, 0]], dtype=float
+    )
+    chains = {"spine": [0, 1], "head": [1], "left_foot": [0, 2, 4], "right_foot": [0, 3, 5]}
+    no_solid = SimpleNamespace(empty=True)
+    stacked = rest.copy()
+    stacked[2], stacked[3] = (0, 0.95, 0), (0, 1.0, 0)
+    before = stacked.copy()
+    _spread_hip_joints(stacked, chains, rest, 1.0, no_solid)
+    np.testing.assert_array_equal(stacked, before)
+    side = rest.copy()
+    side[2], side[3] = (0.02, 0.97, 0), (-0.02, 0.97, 0)
+    _spread_hip_joints(side, chains, rest, 1.0, no_solid)
+    np.testing.assert_allclose(side[2], (0.09, 0.97, 0), atol=1e-12)
+    np.testing.assert_allclose(side[3], (-0.09, 0.97, 0), atol=1e-12)
