@@ -27,6 +27,19 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
+# A packed crossing entry is sign_sum + TOUCH_WEIGHT * hit_count: up to 32,767 hits on one segment
+# between two voxel centres decode exactly (|sign_sum| <= hit_count), far beyond any real mesh.
+TOUCH_WEIGHT = wp.constant(65536)
+
+# Bits of the per-voxel status of the voted winding fill (uint8).
+VOTE_IN = wp.constant(1)  # some column end (of the six: -x, +x, -y, +y, -z, +z) counts the centre inside
+VOTE_OUT = wp.constant(2)  # some column end counts it outside
+CROSS_X = wp.constant(4)  # the surface crosses the segment from the (i - 1, j, k) centre to this one
+CROSS_Y = wp.constant(8)  # ... from (i, j - 1, k)
+CROSS_Z = wp.constant(16)  # ... from (i, j, k - 1)
+EXACT = wp.constant(32)  # decided by winding numbers (its z run was sampled)
+RECHECK = wp.constant(64)  # voted, but disagrees with an exact neighbour across no surface: sample its run
+
 
 @wp.func
 def edge_side(ax: wp.float64, ay: wp.float64, bx: wp.float64, by: wp.float64, px: wp.float64, py: wp.float64) -> int:
@@ -72,16 +85,18 @@ def scatter_crossings_kernel(
     nx: int,
     ny: int,
     nz: int,
-    count_touches: int,
+    touch_weight: int,
     crossings: wp.array3d[wp.int32],
-    touches: wp.array3d[wp.int32],
 ):
     """Scan-convert one triangle onto the column centres and record where the columns pierce it.
 
     ``crossings[i, j, k]`` gains the crossing sign (+1 entering through a front face, -1 leaving
-    through a back face, for a ray along +z) at the first voxel k whose centre lies strictly above
-    the hit. With ``count_touches`` set, ``touches[i, j, k]`` also gains 1 per hit (sign-less),
-    marking where the column meets the surface. Launch with ``dim=face_count``.
+    through a back face, for a ray along +z) plus ``touch_weight`` at the first voxel k whose
+    centre lies strictly above the hit. With ``touch_weight = TOUCH_WEIGHT`` an entry packs the
+    sign sum and the hit count (:func:`unpack_hits`), so it is 0 exactly where no hit lies below;
+    with 0 it is the sign sum alone. Launch with ``dim=face_count``; for columns along x or y,
+    pass the vertices, origin and grid sizes with their axes rotated (a cyclic permutation keeps
+    the crossing signs).
     """
     tid = wp.tid()
     f = faces[tid]
@@ -130,9 +145,7 @@ def scatter_crossings_kernel(
             k = int(wp.floor((z - origin[2]) / h - half)) + 1
             k = wp.max(k, 0)
             if k < nz:
-                wp.atomic_add(crossings, i, j, k, sign)
-                if count_touches != 0:
-                    wp.atomic_add(touches, i, j, k, 1)
+                wp.atomic_add(crossings, i, j, k, sign + touch_weight)
 
 
 @wp.kernel
@@ -219,3 +232,166 @@ def fill_winding_kernel(
                 inside = winding_inside(mesh, origin, voxel_length, max_dist, i, j, k)
                 occupancy[i, j, k] = wp.where(inside, wp.uint8(1), wp.uint8(0))
         start = stop
+
+
+@wp.func
+def unpack_hits(packed: int):
+    """(hit count, sign sum) of a crossing entry scattered with ``touch_weight = TOUCH_WEIGHT``."""
+    count = (packed + TOUCH_WEIGHT // 2) >> 16  # the entry is positive where count > 0
+    return count, packed - (count << 16)
+
+
+@wp.func
+def column_voxel(axis: int, u: int, v: int, w: int):
+    """Voxel (i, j, k) at (u, v, w) of a grid rotated so that ``axis`` (0 x, 1 y, 2 z) is the column (w) axis."""
+    if axis == 0:
+        return wp.vec3i(w, u, v)
+    if axis == 1:
+        return wp.vec3i(v, w, u)
+    return wp.vec3i(u, v, w)
+
+
+@wp.kernel
+def vote_columns_kernel(crossings: wp.array3d[wp.int32], axis: int, status: wp.array3d[wp.uint8]):
+    """Add the votes of both ends of column (u, v) along ``axis`` to the status of its voxels.
+
+    ``crossings`` is the packed scatter of the rotated grid (shape (nu, nv, nw), see
+    :func:`column_voxel`). Counting signed crossings from the low end gives one depth, from the
+    high end another (the low one minus the column's total); they differ only where the column
+    passes through a hole. Each sets ``VOTE_IN`` or ``VOTE_OUT`` (depth > 0 is inside); a hit
+    between a voxel and its low neighbour sets that voxel's ``CROSS_*`` bit for ``axis``. Each
+    thread owns one column, one launch per axis: no two threads write one voxel.
+    Launch with ``dim=(nu, nv)``.
+    """
+    u, v = wp.tid()
+    nw = crossings.shape[2]
+    total = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
+    for w in range(nw):
+        count, signs = unpack_hits(crossings[u, v, w])
+        total += signs
+    cross = wp.uint8(CROSS_X)
+    if axis == 1:
+        cross = wp.uint8(CROSS_Y)
+    elif axis == 2:
+        cross = wp.uint8(CROSS_Z)
+    depth = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
+    for w in range(nw):
+        count, signs = unpack_hits(crossings[u, v, w])
+        depth += signs
+        bits = wp.uint8(0)
+        if depth > 0 or depth - total > 0:
+            bits = bits | wp.uint8(VOTE_IN)
+        if depth <= 0 or depth - total <= 0:
+            bits = bits | wp.uint8(VOTE_OUT)
+        if count > 0:
+            bits = bits | cross
+        ijk = column_voxel(axis, u, v, w)
+        status[ijk[0], ijk[1], ijk[2]] = status[ijk[0], ijk[1], ijk[2]] | bits
+
+
+@wp.kernel
+def fill_winding_votes_kernel(
+    mesh: wp.uint64,
+    origin: wp.vec3d,
+    voxel_length: wp.float64,
+    max_dist: float,
+    recheck_only: int,
+    status: wp.array3d[wp.uint8],
+    occupancy: wp.array3d[wp.uint8],
+):
+    """Fill the z runs of column (i, j) from the votes where they are unanimous, else from winding numbers.
+
+    Runs are those of :func:`fill_winding_kernel` (split where ``CROSS_Z`` marks a surface hit
+    just below). A run whose voxels all carry one vote (only ``VOTE_IN`` or only ``VOTE_OUT``) is
+    filled with it and no query; any other run is filled exactly as :func:`fill_winding_kernel`
+    fills it (three samples, or every voxel where they disagree) and its voxels marked ``EXACT``.
+    With ``recheck_only`` set, only runs holding a ``RECHECK`` voxel are visited, and those are
+    sampled. Each thread owns its column. Launch with ``dim=(nx, ny)``.
+    """
+    i, j = wp.tid()
+    nz = status.shape[2]
+    start = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
+    while start < nz:
+        stop = start + 1
+        while stop < nz and (status[i, j, stop] & wp.uint8(CROSS_Z)) == wp.uint8(0):
+            stop += 1
+        votes = wp.uint8(0)
+        marks = wp.uint8(0)
+        for k in range(start, stop):
+            st = status[i, j, k]
+            votes = votes | (st & wp.uint8(VOTE_IN | VOTE_OUT))
+            marks = marks | st
+        sample = votes != wp.uint8(VOTE_IN) and votes != wp.uint8(VOTE_OUT)
+        if recheck_only != 0:
+            sample = (marks & wp.uint8(RECHECK)) != wp.uint8(0)
+            if not sample:
+                start = stop
+                continue
+        if not sample:
+            value = wp.where(votes == wp.uint8(VOTE_IN), wp.uint8(1), wp.uint8(0))
+            for k in range(start, stop):
+                occupancy[i, j, k] = value
+        else:
+            first = winding_inside(mesh, origin, voxel_length, max_dist, i, j, start)
+            last = first
+            middle = first
+            if stop - start > 1:
+                last = winding_inside(mesh, origin, voxel_length, max_dist, i, j, stop - 1)
+            if stop - start > 2:
+                middle = winding_inside(mesh, origin, voxel_length, max_dist, i, j, (start + stop - 1) // 2)
+            uniform = first == last and first == middle
+            for k in range(start, stop):
+                inside = first
+                if not uniform:
+                    inside = winding_inside(mesh, origin, voxel_length, max_dist, i, j, k)
+                occupancy[i, j, k] = wp.where(inside, wp.uint8(1), wp.uint8(0))
+                status[i, j, k] = (status[i, j, k] | wp.uint8(EXACT)) & ~wp.uint8(RECHECK)
+        start = stop
+
+
+@wp.func
+def disagrees(
+    status: wp.array3d[wp.uint8], occupancy: wp.array3d[wp.uint8], value: wp.uint8, i: int, j: int, k: int, open_: bool
+):
+    """Whether neighbour (i, j, k), reached across no surface (``open_``), is exact and filled unlike ``value``."""
+    if not open_:
+        return False
+    return (status[i, j, k] & wp.uint8(EXACT)) != wp.uint8(0) and occupancy[i, j, k] != value
+
+
+@wp.kernel
+def check_votes_kernel(occupancy: wp.array3d[wp.uint8], status: wp.array3d[wp.uint8], recheck_count: wp.array[wp.int32]):
+    """Mark ``RECHECK`` on voted voxels that differ from an exact x or y neighbour with no surface between.
+
+    The winding number is continuous off the surface, so such a pair means the votes were wrong
+    there or the 0.5 level set passes between: either way the voted run is sampled next. (Z
+    neighbours without a surface between share the run.) A thread writes only its own column's
+    status, and only the ``RECHECK`` bit, which no thread reads; ``recheck_count`` sums the marks
+    (an integer sum: the same in any order). Launch with ``dim=(nx, ny)`` (a thread per column:
+    Warp's CPU backend pays per thread).
+    """
+    i, j = wp.tid()
+    nx = occupancy.shape[0]
+    ny = occupancy.shape[1]
+    marked = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
+    for k in range(occupancy.shape[2]):
+        st = status[i, j, k]
+        if (st & wp.uint8(EXACT)) != wp.uint8(0):
+            continue
+        value = occupancy[i, j, k]
+        bad = False
+        if i > 0:
+            bad = bad or disagrees(status, occupancy, value, i - 1, j, k, (st & wp.uint8(CROSS_X)) == wp.uint8(0))
+        if i + 1 < nx:
+            open_ = (status[i + 1, j, k] & wp.uint8(CROSS_X)) == wp.uint8(0)
+            bad = bad or disagrees(status, occupancy, value, i + 1, j, k, open_)
+        if j > 0:
+            bad = bad or disagrees(status, occupancy, value, i, j - 1, k, (st & wp.uint8(CROSS_Y)) == wp.uint8(0))
+        if j + 1 < ny:
+            open_ = (status[i, j + 1, k] & wp.uint8(CROSS_Y)) == wp.uint8(0)
+            bad = bad or disagrees(status, occupancy, value, i, j + 1, k, open_)
+        if bad:
+            status[i, j, k] = st | wp.uint8(RECHECK)
+            marked += 1
+    if marked > 0:
+        wp.atomic_add(recheck_count, 0, marked)

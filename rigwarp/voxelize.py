@@ -225,38 +225,103 @@ def _oriented_faces(name, vertices, faces, wp_vertices, wp_faces, topology, devi
     return faces, wp_faces
 
 
+# Fill every z run from winding-number samples, votes ignored: the reference the voted fill must
+# equal (tests and benchmarks set it; never set in the library).
+_SAMPLE_EVERY_RUN = False
+
+# Column axes of the three scatters: the grid rotated so that the axis is last (cyclic permutations
+# of (x, y, z), which keep the crossing signs), as :func:`rigwarp.kernels.voxelize.column_voxel` maps back.
+_ROTATIONS = {0: (1, 2, 0), 1: (2, 0, 1), 2: (0, 1, 2)}
+
+
 def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, device) -> wp.array:
     """Launch the crossing scatter, then the crossings or winding fill: the occupancy, (nx, ny, nz) uint8."""
     nx, ny, nz = shape
+    winding = test is InsideTest.WINDING
     crossings = wp.zeros(shape, dtype=wp.int32, device=device)
-    touches = wp.zeros(shape if test is InsideTest.WINDING else (1, 1, 1), dtype=wp.int32, device=device)
     occupancy = wp.empty(shape, dtype=wp.uint8, device=device)
     wp_origin = wp.vec3d(*origin)
+    touch_weight = int(_kernels.TOUCH_WEIGHT) if winding else 0
     wp.launch(
         _kernels.scatter_crossings_kernel,
         dim=len(faces),
-        inputs=[wp_vertices, wp_faces, wp_origin, wp.float64(length), nx, ny, nz, int(test is InsideTest.WINDING)],
-        outputs=[crossings, touches],
+        inputs=[wp_vertices, wp_faces, wp_origin, wp.float64(length), nx, ny, nz, touch_weight],
+        outputs=[crossings],
         device=device,
     )
-    if test is InsideTest.CROSSINGS:
+    if not winding:
         wp.launch(_kernels.fill_crossings_kernel, dim=(nx, ny), inputs=[crossings], outputs=[occupancy], device=device)
         return occupancy
-    del crossings
     mesh_wp = wp.Mesh(
         points=wp.array(vertices.astype(np.float32), dtype=wp.vec3, device=device),
         indices=wp.array(faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=device),
         support_winding_number=True,
     )
     max_dist = float(4.0 * np.linalg.norm(np.array(shape) * length) + 1.0)
-    wp.launch(
-        _kernels.fill_winding_kernel,
-        dim=(nx, ny),
-        inputs=[mesh_wp.id, touches, wp_origin, wp.float64(length), max_dist],
-        outputs=[occupancy],
-        device=device,
-    )
-    return occupancy
+    winding_inputs = [mesh_wp.id, wp_origin, wp.float64(length), max_dist]
+    if _SAMPLE_EVERY_RUN:
+        wp.launch(
+            _kernels.fill_winding_kernel,
+            dim=(nx, ny),
+            inputs=[mesh_wp.id, crossings, wp_origin, wp.float64(length), max_dist],
+            outputs=[occupancy],
+            device=device,
+        )
+        return occupancy
+    status = _vote(vertices, wp_faces, crossings, shape, origin, length, device)
+    del crossings
+    recheck_count = wp.zeros(1, dtype=wp.int32, device=device)
+    recheck_only = 0
+    while True:
+        wp.launch(
+            _kernels.fill_winding_votes_kernel,
+            dim=(nx, ny),
+            inputs=[*winding_inputs, recheck_only],
+            outputs=[status, occupancy],
+            device=device,
+        )
+        recheck_count.zero_()
+        wp.launch(
+            _kernels.check_votes_kernel, dim=(nx, ny), inputs=[occupancy], outputs=[status, recheck_count], device=device
+        )
+        if int(recheck_count.numpy()[0]) == 0:  # (synchronization point!)
+            return occupancy
+        recheck_only = 1
+
+
+def _vote(vertices, wp_faces, z_crossings, shape, origin, length, device) -> wp.array:
+    """The votes of the winding fill: status bits (:mod:`rigwarp.kernels.voxelize`) per voxel, (nx, ny, nz) uint8.
+
+    Signed crossings are counted from both ends of the columns along x, y and z (six rays per
+    voxel centre); ``z_crossings`` is the z scatter already made, packed with hit counts. The x
+    and y scatters reuse its memory in turn.
+    """
+    status = wp.zeros(shape, dtype=wp.uint8, device=device)
+    buffer = z_crossings
+    for axis in (2, 0, 1):
+        rotation = _ROTATIONS[axis]
+        rotated = tuple(shape[a] for a in rotation)
+        if axis != 2:
+            buffer = z_crossings.reshape(rotated)
+            buffer.zero_()
+            wp.launch(
+                _kernels.scatter_crossings_kernel,
+                dim=wp_faces.shape[0],
+                inputs=[
+                    wp.array(vertices[:, rotation], dtype=wp.vec3d, device=device),
+                    wp_faces,
+                    wp.vec3d(*origin[list(rotation)]),
+                    wp.float64(length),
+                    *rotated,
+                    int(_kernels.TOUCH_WEIGHT),
+                ],
+                outputs=[buffer],
+                device=device,
+            )
+        wp.launch(
+            _kernels.vote_columns_kernel, dim=rotated[:2], inputs=[buffer, axis], outputs=[status], device=device
+        )
+    return status
 
 
 def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, device) -> float:
