@@ -40,6 +40,12 @@ CROSS_Z = wp.constant(16)  # ... from (i, j, k - 1)
 EXACT = wp.constant(32)  # decided by winding numbers (its z run was sampled)
 RECHECK = wp.constant(64)  # voted, but disagrees with an exact neighbour across no surface: sample its run
 
+# Capped winding numbers within this of 0.5 decide nothing: it covers the difference between
+# Warp's approximate winding numbers (accuracy 2.0) of the mesh and of mesh-minus-caps, at most
+# 0.011 on base.obj (all groups) and 0.0045 on zombie-chubby, measured on every voxel where the
+# votes disagree; a voxel left undecided costs one mesh query.
+CAP_MARGIN = wp.constant(0.05)
+
 
 @wp.func
 def edge_side(ax: wp.float64, ay: wp.float64, bx: wp.float64, by: wp.float64, px: wp.float64, py: wp.float64) -> int:
@@ -193,6 +199,25 @@ def winding_inside(
     return query.result and query.sign < 0.0
 
 
+# Warp exposes the generalized winding number only behind a closest-point search
+# (mesh_query_point_sign_winding_number), which costs about five times the winding number itself;
+# this calls the same native function with the same accuracy, so the answer is the same.
+@wp.func_native("return wp::mesh_query_winding_number(mesh, p, accuracy);")
+def mesh_winding_number(mesh: wp.uint64, p: wp.vec3, accuracy: float) -> float: ...
+
+
+@wp.func
+def winding_number_inside(mesh: wp.uint64, origin: wp.vec3d, voxel_length: wp.float64, i: int, j: int, k: int):
+    """:func:`winding_inside` without its closest-point search: the same answer, about five times faster."""
+    half = wp.float64(0.5)
+    p = wp.vec3(
+        float(origin[0] + (wp.float64(i) + half) * voxel_length),
+        float(origin[1] + (wp.float64(j) + half) * voxel_length),
+        float(origin[2] + (wp.float64(k) + half) * voxel_length),
+    )
+    return mesh_winding_number(mesh, p, 2.0) > 0.5
+
+
 @wp.kernel
 def fill_winding_kernel(
     mesh: wp.uint64,
@@ -289,63 +314,127 @@ def vote_columns_kernel(crossings: wp.array3d[wp.int32], axis: int, status: wp.a
         status[ijk[0], ijk[1], ijk[2]] = status[ijk[0], ijk[1], ijk[2]] | bits
 
 
+@wp.func
+def voxel_label(
+    mesh: wp.uint64,
+    caps: wp.uint64,
+    status: wp.array3d[wp.uint8],
+    origin: wp.vec3d,
+    voxel_length: wp.float64,
+    i: int,
+    j: int,
+    k: int,
+    depth: int,
+    votes_decide: bool,
+):
+    """Whether voxel (i, j, k) is inside, as the mesh's winding number says, from the cheapest test that decides.
+
+    Returns 0 / 1 (outside / inside) from the votes where ``votes_decide``, else 2 / 3: from the capped
+    winding number ``depth`` minus the caps' (see :func:`fill_winding_votes_kernel`) where it is
+    further than ``CAP_MARGIN`` from 0.5, else from the mesh's own winding number.
+    """
+    if votes_decide:
+        return wp.where(status[i, j, k] & wp.uint8(VOTE_IN) != wp.uint8(0), 1, 0)
+    half = wp.float64(0.5)
+    p = wp.vec3(
+        float(origin[0] + (wp.float64(i) + half) * voxel_length),
+        float(origin[1] + (wp.float64(j) + half) * voxel_length),
+        float(origin[2] + (wp.float64(k) + half) * voxel_length),
+    )
+    winding = float(depth)
+    if caps != wp.uint64(0):
+        winding -= mesh_winding_number(caps, p, 2.0)
+    if winding > 0.5 + CAP_MARGIN:
+        return 3
+    if winding < 0.5 - CAP_MARGIN:
+        return 2
+    return wp.where(mesh_winding_number(mesh, p, 2.0) > 0.5, 3, 2)
+
+
 @wp.kernel
 def fill_winding_votes_kernel(
     mesh: wp.uint64,
+    caps: wp.uint64,
+    closed_crossings: wp.array3d[wp.int32],
     origin: wp.vec3d,
     voxel_length: wp.float64,
-    max_dist: float,
     recheck_only: int,
     status: wp.array3d[wp.uint8],
     occupancy: wp.array3d[wp.uint8],
 ):
-    """Fill the z runs of column (i, j) from the votes where they are unanimous, else from winding numbers.
+    """Fill the z runs of column (i, j) as :func:`fill_winding_kernel` does, each voxel's answer from the cheapest test.
 
     Runs are those of :func:`fill_winding_kernel` (split where ``CROSS_Z`` marks a surface hit
-    just below). A run whose voxels all carry one vote (only ``VOTE_IN`` or only ``VOTE_OUT``) is
-    filled with it and no query; any other run is filled exactly as :func:`fill_winding_kernel`
-    fills it (three samples, or every voxel where they disagree) and its voxels marked ``EXACT``.
-    With ``recheck_only`` set, only runs holding a ``RECHECK`` voxel are visited, and those are
-    sampled. Each thread owns its column. Launch with ``dim=(nx, ny)``.
+    just below), filled by its rule: the first, middle and last voxel's answers, where they agree
+    for the whole run, else every voxel's own. An answer comes from :func:`voxel_label`: the
+    votes where unanimous; else the mesh closed by the cap fans ``caps`` (each boundary loop
+    fanned from its centroid), whose winding number is the integer depth counted from
+    ``closed_crossings`` (the z scatter of mesh and caps, packed with the mesh's hit counts)
+    minus the caps' own (``caps`` 0: no caps, a closed mesh); else, within ``CAP_MARGIN`` of 0.5,
+    the mesh's own winding number. Runs decided by more than votes are marked ``EXACT``. With
+    ``recheck_only`` set, only runs holding a ``RECHECK`` voxel are visited, and those are
+    filled from the mesh's winding numbers alone. Each thread owns its column.
+    Launch with ``dim=(nx, ny)``.
     """
     i, j = wp.tid()
     nz = status.shape[2]
+    depth = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
     start = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
     while start < nz:
         stop = start + 1
         while stop < nz and (status[i, j, stop] & wp.uint8(CROSS_Z)) == wp.uint8(0):
             stop += 1
-        votes = wp.uint8(0)
-        marks = wp.uint8(0)
-        for k in range(start, stop):
-            st = status[i, j, k]
-            votes = votes | (st & wp.uint8(VOTE_IN | VOTE_OUT))
-            marks = marks | st
-        sample = votes != wp.uint8(VOTE_IN) and votes != wp.uint8(VOTE_OUT)
+        middle = (start + stop - 1) // 2
         if recheck_only != 0:
-            sample = (marks & wp.uint8(RECHECK)) != wp.uint8(0)
-            if not sample:
-                start = stop
-                continue
-        if not sample:
-            value = wp.where(votes == wp.uint8(VOTE_IN), wp.uint8(1), wp.uint8(0))
+            sample = bool(False)
             for k in range(start, stop):
-                occupancy[i, j, k] = value
-        else:
-            first = winding_inside(mesh, origin, voxel_length, max_dist, i, j, start)
-            last = first
-            middle = first
-            if stop - start > 1:
-                last = winding_inside(mesh, origin, voxel_length, max_dist, i, j, stop - 1)
-            if stop - start > 2:
-                middle = winding_inside(mesh, origin, voxel_length, max_dist, i, j, (start + stop - 1) // 2)
-            uniform = first == last and first == middle
+                if (status[i, j, k] & wp.uint8(RECHECK)) != wp.uint8(0):
+                    sample = True
+            if sample:
+                sample_first = winding_number_inside(mesh, origin, voxel_length, i, j, start)
+                sample_last = winding_number_inside(mesh, origin, voxel_length, i, j, stop - 1)
+                sample_mid = winding_number_inside(mesh, origin, voxel_length, i, j, middle)
+                same = sample_first == sample_last and sample_first == sample_mid
+                for k in range(start, stop):
+                    inside = sample_first
+                    if not same:
+                        inside = winding_number_inside(mesh, origin, voxel_length, i, j, k)
+                    occupancy[i, j, k] = wp.where(inside, wp.uint8(1), wp.uint8(0))
+                    status[i, j, k] = (status[i, j, k] | wp.uint8(EXACT)) & ~wp.uint8(RECHECK)
+            start = stop
+            continue
+        # The votes decide a run only where every voxel of it has the same unanimous vote.
+        votes = wp.uint8(0)
+        for k in range(start, stop):
+            votes = votes | (status[i, j, k] & wp.uint8(VOTE_IN | VOTE_OUT))
+        votes_decide = votes != wp.uint8(VOTE_IN | VOTE_OUT)
+        run_depth = depth
+        first = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
+        last = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
+        mid = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
+        for k in range(start, stop):
+            count, signs = unpack_hits(closed_crossings[i, j, k])
+            depth += signs
+            if k == start:
+                first = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
+            if k == middle:
+                mid = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
+            if k == stop - 1:
+                last = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
+        uniform = (first & 1) == (last & 1) and (first & 1) == (mid & 1)
+        exact = first >= 2 or last >= 2 or mid >= 2
+        depth = run_depth
+        for k in range(start, stop):
+            count, signs = unpack_hits(closed_crossings[i, j, k])
+            depth += signs
+            label = first
+            if not uniform:
+                label = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
+                exact = exact or label >= 2
+            occupancy[i, j, k] = wp.uint8(label & 1)
+        if exact:
             for k in range(start, stop):
-                inside = first
-                if not uniform:
-                    inside = winding_inside(mesh, origin, voxel_length, max_dist, i, j, k)
-                occupancy[i, j, k] = wp.where(inside, wp.uint8(1), wp.uint8(0))
-                status[i, j, k] = (status[i, j, k] | wp.uint8(EXACT)) & ~wp.uint8(RECHECK)
+                status[i, j, k] = status[i, j, k] | wp.uint8(EXACT)
         start = stop
 
 

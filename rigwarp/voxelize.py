@@ -12,12 +12,14 @@ import warnings
 
 import numpy as np
 import warp as wp
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from . import memory as _memory
 from .device import resolve_device
 from .errors import InputError, is_integer
 from .kernels import voxelize as _kernels
-from .mesh_topology import mesh_topology, orient_faces
+from .mesh_topology import mesh_topology, orient_faces, weld_vertices
 from .types import Mesh, VoxelGrid
 
 __all__ = [
@@ -258,7 +260,6 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
         support_winding_number=True,
     )
     max_dist = float(4.0 * np.linalg.norm(np.array(shape) * length) + 1.0)
-    winding_inputs = [mesh_wp.id, wp_origin, wp.float64(length), max_dist]
     if _SAMPLE_EVERY_RUN:
         wp.launch(
             _kernels.fill_winding_kernel,
@@ -269,14 +270,46 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
         )
         return occupancy
     status = _vote(vertices, wp_faces, crossings, shape, origin, length, device)
-    del crossings
+    # The z scatter again, of the mesh closed by its caps (the caps add signs, not hits).
+    cap_vertices, cap_faces = _caps(vertices, faces)
+    caps_wp = None
+    crossings.zero_()
+    for scatter_vertices, scatter_faces, weight in (
+        (vertices, faces, int(_kernels.TOUCH_WEIGHT)),
+        (cap_vertices, cap_faces, 0),
+    ):
+        if len(scatter_faces) == 0:
+            continue
+        wp.launch(
+            _kernels.scatter_crossings_kernel,
+            dim=len(scatter_faces),
+            inputs=[
+                wp_vertices if scatter_vertices is vertices else wp.array(scatter_vertices, dtype=wp.vec3d, device=device),
+                wp_faces if scatter_faces is faces else wp.array(scatter_faces, dtype=wp.vec3i, device=device),
+                wp_origin,
+                wp.float64(length),
+                nx,
+                ny,
+                nz,
+                weight,
+            ],
+            outputs=[crossings],
+            device=device,
+        )
+    if len(cap_faces):
+        caps_wp = wp.Mesh(
+            points=wp.array(cap_vertices.astype(np.float32), dtype=wp.vec3, device=device),
+            indices=wp.array(cap_faces.reshape(-1), dtype=wp.int32, device=device),
+            support_winding_number=True,
+        )
+    caps_id = caps_wp.id if caps_wp is not None else wp.uint64(0)
     recheck_count = wp.zeros(1, dtype=wp.int32, device=device)
     recheck_only = 0
     while True:
         wp.launch(
             _kernels.fill_winding_votes_kernel,
             dim=(nx, ny),
-            inputs=[*winding_inputs, recheck_only],
+            inputs=[mesh_wp.id, caps_id, crossings, wp_origin, wp.float64(length), recheck_only],
             outputs=[status, occupancy],
             device=device,
         )
@@ -287,6 +320,55 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
         if int(recheck_count.numpy()[0]) == 0:  # (synchronization point!)
             return occupancy
         recheck_only = 1
+
+
+def _caps(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fans that close the mesh: a triangle (centroid, b, a) for each boundary edge a -> b of each loop.
+
+    Edges are compared after welding (:func:`rigwarp.mesh_topology.weld_vertices`); an edge
+    traversed ``m`` more times one way than the other gets ``m`` fan triangles the other way, so
+    mesh and caps together traverse every edge equally often both ways: a closed surface, whose
+    winding number is an integer that signed crossings count. Each connected set of boundary
+    edges is fanned from the mean of its vertices.
+
+    Returns:
+        ``vertices`` (V + L, 3) float64 (the mesh's, then one centroid per loop) and ``faces``
+        (C, 3) int32; both empty of fans for a closed mesh.
+    """
+    weld = weld_vertices(vertices)
+    welded = weld[faces]
+    tails = welded.reshape(-1)
+    heads = welded[:, [1, 2, 0]].reshape(-1)
+    corners = faces.reshape(-1)
+    next_corners = faces[:, [1, 2, 0]].reshape(-1)
+    low, high = np.minimum(tails, heads), np.maximum(tails, heads)
+    keys, inverse = np.unique(low * (int(weld.max()) + 1) + high, return_inverse=True)
+    net = np.bincount(inverse.reshape(-1), weights=np.where(tails < heads, 1, -1), minlength=len(keys)).astype(np.int64)
+    # One representative directed edge per key, in the direction of its excess.
+    first = np.full(len(keys), -1, dtype=np.int64)
+    first[inverse.reshape(-1)[::-1]] = np.arange(len(tails))[::-1]
+    open_keys = np.flatnonzero(net != 0)
+    if len(open_keys) == 0:
+        return vertices, np.zeros((0, 3), dtype=np.int32)
+    rep = first[open_keys]
+    forward = tails[rep] < heads[rep]
+    same = forward == (net[open_keys] > 0)
+    a = np.where(same, corners[rep], next_corners[rep])
+    b = np.where(same, next_corners[rep], corners[rep])
+    repeat = np.abs(net[open_keys])
+    a, b = np.repeat(a, repeat), np.repeat(b, repeat)
+    used = np.unique(np.concatenate([weld[a], weld[b]]))
+    index = np.searchsorted(used, weld[a])
+    graph = coo_matrix((np.ones(len(a)), (index, np.searchsorted(used, weld[b]))), shape=(len(used), len(used)))
+    loop_count, loop_of = connected_components(graph, directed=False)
+    positions = np.zeros((len(used), 3))
+    positions[np.searchsorted(used, weld[a])] = vertices[a]
+    positions[np.searchsorted(used, weld[b])] = vertices[b]
+    centroids = np.stack([np.bincount(loop_of, weights=positions[:, d], minlength=loop_count) for d in range(3)], 1)
+    centroids /= np.bincount(loop_of, minlength=loop_count)[:, None]
+    apex = len(vertices) + loop_of[index]
+    cap_faces = np.stack([apex, b, a], axis=1).astype(np.int32)
+    return np.concatenate([vertices, centroids]), cap_faces
 
 
 def _vote(vertices, wp_faces, z_crossings, shape, origin, length, device) -> wp.array:
