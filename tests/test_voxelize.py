@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 import warnings
 
 import numpy as np
@@ -13,6 +14,8 @@ import warp as wp
 from rigwarp.errors import InputError
 from rigwarp.mesh_io import as_mesh, load_mesh
 from rigwarp.types import Mesh
+from rigwarp import voxelize as voxelize_module
+from rigwarp.mesh_topology import mesh_topology
 from rigwarp.voxelize import InsideTest, estimate_voxelize_bytes, voxel_length, voxelize_mesh, voxelize_mesh_device
 
 from .kernels_for_tests import winding_dense_kernel
@@ -201,6 +204,83 @@ def test_winding_runs_match_dense_winding(device):
         device=device,
     )
     np.testing.assert_array_equal(grid.occupancy, dense.numpy())
+
+
+def _sampled_every_run(monkeypatch, mesh, **options):
+    """The grid of the reference winding fill: every z run sampled from the mesh's winding numbers, no votes."""
+    with monkeypatch.context() as patch:
+        patch.setattr(voxelize_module, "_SAMPLE_EVERY_RUN", True)
+        return voxelize_mesh(mesh, inside="winding", **options)
+
+
+def _holed_shells() -> Mesh:
+    """Three overlapping spheres and an open cylinder, with faces removed: holes of every size, shells inside shells."""
+    rng = np.random.default_rng(11)
+    parts = [
+        trimesh.creation.icosphere(subdivisions=3, radius=r).apply_translation(c)
+        for r, c in ((1.0, (0, 0, 0)), (0.45, (0.3, 0.1, -0.2)), (0.6, (0.9, 0.4, 0.5)))
+    ]
+    tube = trimesh.creation.cylinder(radius=0.3, height=2.5, sections=24)
+    tube = trimesh.Trimesh(tube.vertices, tube.faces[np.abs(tube.face_normals[:, 2]) < 0.5], process=False)
+    parts.append(tube.apply_translation((-0.4, 0.2, 0.3)))
+    whole = trimesh.util.concatenate(parts)
+    keep = rng.random(len(whole.faces)) > 0.03
+    return as_mesh(whole.vertices, whole.faces[keep], name="holed-shells")
+
+
+def test_caps_close_the_mesh():
+    """Close a holed mesh with the cap fans: no boundary edge and consistent winding after welding."""
+    mesh = _holed_shells()
+    faces = np.asarray(mesh.faces)
+    assert mesh_topology(faces, mesh.vertices).boundary_edge_count > 50
+    cap_vertices, cap_faces = voxelize_module._caps(np.asarray(mesh.vertices, float), faces)
+    closed = np.concatenate([faces, cap_faces])
+    topology = mesh_topology(closed, cap_vertices)
+    assert topology.boundary_edge_count == 0 and topology.consistent
+    # A closed mesh needs no caps.
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    assert len(voxelize_module._caps(sphere.vertices, sphere.faces)[1]) == 0
+
+
+@pytest.mark.parametrize("length", [0.05, 0.031])
+def test_voted_winding_fill_equals_sampling_every_run(device, monkeypatch, length):
+    """Give the same solid from votes, caps and a few samples as from sampling every run, holes and nested shells included."""
+    mesh = _holed_shells()
+    with pytest.warns(UserWarning, match="boundary edges"):
+        grid = voxelize_mesh(mesh, voxel_length=length, device=device)
+    reference = _sampled_every_run(monkeypatch, mesh, voxel_length=length, device=device)
+    assert grid.voxel_count > 1000
+    np.testing.assert_array_equal(grid.occupancy, reference.occupancy)
+
+
+def _open_characters(data: Path) -> dict[str, Mesh]:
+    """The shared meshes with holes, as a user loads them: base.obj with every group, Superhero Male, zombie-chubby."""
+    from groundtruth.characters import load_quaternius, load_quaternius_more
+
+    base = data / "characters" / "makehuman" / "base.obj"
+    if not base.is_file():
+        pytest.skip(f"{base} not found")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the loaders' notes on textures and helper groups
+        return {
+            "base.obj": load_mesh(base, groups=["*"]),
+            "superhero": load_quaternius(data, as_shipped=True).mesh,
+            "zombie-chubby": load_quaternius_more("zombie-chubby", data).mesh,
+        }
+
+
+@pytest.mark.parametrize("voxel_size", [0.0065, 0.005])
+def test_open_characters_voxelize_as_sampling_every_run(shared_data, monkeypatch, voxel_size):
+    """Give the same solid as sampling every run on base.obj (784 boundary edges), Superhero Male and zombie-chubby."""
+    for name, mesh in _open_characters(shared_data).items():
+        assert mesh_topology(np.asarray(mesh.faces), mesh.vertices).boundary_edge_count > 100, name
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the holes' warning
+            grid = voxelize_mesh(mesh, voxel_size=voxel_size, device="cpu")
+            reference = _sampled_every_run(monkeypatch, mesh, voxel_size=voxel_size, device="cpu")
+        assert grid.voxel_count > 40_000, name
+        differ = np.count_nonzero(grid.occupancy != reference.occupancy)
+        assert differ == 0, f"{name} at {voxel_size}: {differ} voxels differ of {reference.voxel_count}"
 
 
 @pytest.mark.parametrize("padding", [1, 3])
