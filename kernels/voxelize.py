@@ -31,12 +31,15 @@ wp.set_module_options({"enable_backward": False})
 # between two voxel centres decode exactly (|sign_sum| <= hit_count), far beyond any real mesh.
 TOUCH_WEIGHT = wp.constant(65536)
 
-# Bits of the per-voxel status of the voted winding fill (uint8).
+# Bits of the per-voxel status of the voted winding fill (uint8). An empty column says "outside"
+# at both ends and writes nothing: all-zero bits are the unanimous "outside".
 VOTE_IN = wp.constant(1)  # some column end (of the six: -x, +x, -y, +y, -z, +z) counts the centre inside
-VOTE_OUT = wp.constant(2)  # some column end counts it outside
+IN_X = wp.constant(2)  # both ends of the x column count it inside
 CROSS_X = wp.constant(4)  # the surface crosses the segment from the (i - 1, j, k) centre to this one
 CROSS_Y = wp.constant(8)  # ... from (i, j - 1, k)
-CROSS_Z = wp.constant(16)  # ... from (i, j, k - 1)
+IN_Y = wp.constant(16)  # both ends of the y column count it inside
+IN_Z = wp.constant(128)  # both ends of the z column count it inside
+IN_ALL = wp.constant(2 | 16 | 128)  # all six ends count it inside
 EXACT = wp.constant(32)  # decided by winding numbers (its z run was sampled)
 RECHECK = wp.constant(64)  # voted, but disagrees with an exact neighbour across no surface: sample its run
 
@@ -93,14 +96,16 @@ def scatter_crossings_kernel(
     nz: int,
     touch_weight: int,
     crossings: wp.array3d[wp.int32],
+    columns: wp.array2d[wp.int32],
 ):
     """Scan-convert one triangle onto the column centres and record where the columns pierce it.
 
     ``crossings[i, j, k]`` gains the crossing sign (+1 entering through a front face, -1 leaving
     through a back face, for a ray along +z) plus ``touch_weight`` at the first voxel k whose
     centre lies strictly above the hit. With ``touch_weight = TOUCH_WEIGHT`` an entry packs the
-    sign sum and the hit count (:func:`unpack_hits`), so it is 0 exactly where no hit lies below;
-    with 0 it is the sign sum alone. Launch with ``dim=face_count``; for columns along x or y,
+    sign sum and the hit count (:func:`unpack_hits`), so it is 0 exactly where no hit lies below,
+    and ``columns[i, j]`` gains the same for the whole column (shape (nx, ny)); with 0 an entry
+    is the sign sum alone and ``columns`` (any shape) is left alone. Launch with ``dim=face_count``; for columns along x or y,
     pass the vertices, origin and grid sizes with their axes rotated (a cyclic permutation keeps
     the crossing signs).
     """
@@ -152,6 +157,8 @@ def scatter_crossings_kernel(
             k = wp.max(k, 0)
             if k < nz:
                 wp.atomic_add(crossings, i, j, k, sign + touch_weight)
+                if touch_weight != 0:
+                    wp.atomic_add(columns, i, j, sign + touch_weight)
 
 
 @wp.kernel
@@ -260,9 +267,15 @@ def fill_winding_kernel(
 
 
 @wp.func
+def hit_count(packed: int):
+    """Hit count of a crossing entry scattered with ``touch_weight = TOUCH_WEIGHT`` (signs up to +-32,767 beside it)."""
+    return (packed + TOUCH_WEIGHT // 2) >> 16
+
+
+@wp.func
 def unpack_hits(packed: int):
     """(hit count, sign sum) of a crossing entry scattered with ``touch_weight = TOUCH_WEIGHT``."""
-    count = (packed + TOUCH_WEIGHT // 2) >> 16  # the entry is positive where count > 0
+    count = hit_count(packed)
     return count, packed - (count << 16)
 
 
@@ -277,41 +290,57 @@ def column_voxel(axis: int, u: int, v: int, w: int):
 
 
 @wp.kernel
-def vote_columns_kernel(crossings: wp.array3d[wp.int32], axis: int, status: wp.array3d[wp.uint8]):
+def vote_columns_kernel(
+    crossings: wp.array3d[wp.int32], columns: wp.array2d[wp.int32], axis: int, status: wp.array3d[wp.uint8]
+):
     """Add the votes of both ends of column (u, v) along ``axis`` to the status of its voxels.
 
-    ``crossings`` is the packed scatter of the rotated grid (shape (nu, nv, nw), see
-    :func:`column_voxel`). Counting signed crossings from the low end gives one depth, from the
-    high end another (the low one minus the column's total); they differ only where the column
-    passes through a hole. Each sets ``VOTE_IN`` or ``VOTE_OUT`` (depth > 0 is inside); a hit
-    between a voxel and its low neighbour sets that voxel's ``CROSS_*`` bit for ``axis``. Each
-    thread owns one column, one launch per axis: no two threads write one voxel.
-    Launch with ``dim=(nu, nv)``.
+    ``crossings`` and ``columns`` are the packed scatter of the rotated grid (shapes (nu, nv, nw)
+    and (nu, nv), see :func:`column_voxel`). Counting signed crossings from the low end gives one
+    depth, from the high end another (the low one minus the column's total); they differ only
+    where the column passes through a hole. Depth > 0 at either end sets ``VOTE_IN``, at both
+    ends the axis' ``IN_*`` bit; a hit between a voxel and its low neighbour sets that voxel's
+    ``CROSS_X`` / ``CROSS_Y`` (x, y). A column without hits writes nothing. Each thread owns one
+    column, one launch per axis: no two threads write one voxel. Launch with ``dim=(nu, nv)``.
     """
     u, v = wp.tid()
-    nw = crossings.shape[2]
-    total = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
-    for w in range(nw):
-        count, signs = unpack_hits(crossings[u, v, w])
-        total += signs
-    cross = wp.uint8(CROSS_X)
-    if axis == 1:
+    hits, total = unpack_hits(columns[u, v])
+    if hits == 0:
+        return
+    both = wp.uint8(IN_Z)
+    cross = wp.uint8(0)
+    if axis == 0:
+        both = wp.uint8(IN_X)
+        cross = wp.uint8(CROSS_X)
+    elif axis == 1:
+        both = wp.uint8(IN_Y)
         cross = wp.uint8(CROSS_Y)
-    elif axis == 2:
-        cross = wp.uint8(CROSS_Z)
     depth = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
-    for w in range(nw):
+    for w in range(crossings.shape[2]):
         count, signs = unpack_hits(crossings[u, v, w])
         depth += signs
+        low_in = depth > 0
+        high_in = depth - total > 0
         bits = wp.uint8(0)
-        if depth > 0 or depth - total > 0:
+        if low_in or high_in:
             bits = bits | wp.uint8(VOTE_IN)
-        if depth <= 0 or depth - total <= 0:
-            bits = bits | wp.uint8(VOTE_OUT)
+        if low_in and high_in:
+            bits = bits | both
         if count > 0:
             bits = bits | cross
-        ijk = column_voxel(axis, u, v, w)
-        status[ijk[0], ijk[1], ijk[2]] = status[ijk[0], ijk[1], ijk[2]] | bits
+        if bits != wp.uint8(0):
+            ijk = column_voxel(axis, u, v, w)
+            status[ijk[0], ijk[1], ijk[2]] = status[ijk[0], ijk[1], ijk[2]] | bits
+
+
+@wp.func
+def unanimous(st: wp.uint8):
+    """1 / 0 where all six column ends count the voxel inside / outside, else -1."""
+    if (st & wp.uint8(IN_ALL)) == wp.uint8(IN_ALL):
+        return 1
+    if (st & wp.uint8(VOTE_IN)) == wp.uint8(0):
+        return 0
+    return -1
 
 
 @wp.func
@@ -334,7 +363,7 @@ def voxel_label(
     further than ``CAP_MARGIN`` from 0.5, else from the mesh's own winding number.
     """
     if votes_decide:
-        return wp.where(status[i, j, k] & wp.uint8(VOTE_IN) != wp.uint8(0), 1, 0)
+        return unanimous(status[i, j, k])
     half = wp.float64(0.5)
     p = wp.vec3(
         float(origin[0] + (wp.float64(i) + half) * voxel_length),
@@ -364,8 +393,8 @@ def fill_winding_votes_kernel(
 ):
     """Fill the z runs of column (i, j) as :func:`fill_winding_kernel` does, each voxel's answer from the cheapest test.
 
-    Runs are those of :func:`fill_winding_kernel` (split where ``CROSS_Z`` marks a surface hit
-    just below), filled by its rule: the first, middle and last voxel's answers, where they agree
+    Runs are those of :func:`fill_winding_kernel` (split where ``closed_crossings`` records a hit of
+    the mesh just below), filled by its rule: the first, middle and last voxel's answers, where they agree
     for the whole run, else every voxel's own. An answer comes from :func:`voxel_label`: the
     votes where unanimous; else the mesh closed by the cap fans ``caps`` (each boundary loop
     fanned from its centroid), whose winding number is the integer depth counted from
@@ -382,7 +411,7 @@ def fill_winding_votes_kernel(
     start = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
     while start < nz:
         stop = start + 1
-        while stop < nz and (status[i, j, stop] & wp.uint8(CROSS_Z)) == wp.uint8(0):
+        while stop < nz and hit_count(closed_crossings[i, j, stop]) == 0:
             stop += 1
         middle = (start + stop - 1) // 2
         if recheck_only != 0:
@@ -404,10 +433,11 @@ def fill_winding_votes_kernel(
             start = stop
             continue
         # The votes decide a run only where every voxel of it has the same unanimous vote.
-        votes = wp.uint8(0)
-        for k in range(start, stop):
-            votes = votes | (status[i, j, k] & wp.uint8(VOTE_IN | VOTE_OUT))
-        votes_decide = votes != wp.uint8(VOTE_IN | VOTE_OUT)
+        vote = unanimous(status[i, j, start])
+        votes_decide = vote >= 0
+        for k in range(start + 1, stop):
+            if unanimous(status[i, j, k]) != vote:
+                votes_decide = False
         run_depth = depth
         first = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
         last = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)

@@ -244,11 +244,12 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
     occupancy = wp.empty(shape, dtype=wp.uint8, device=device)
     wp_origin = wp.vec3d(*origin)
     touch_weight = int(_kernels.TOUCH_WEIGHT) if winding else 0
+    columns = wp.zeros((nx, ny) if winding else (1, 1), dtype=wp.int32, device=device)
     wp.launch(
         _kernels.scatter_crossings_kernel,
         dim=len(faces),
         inputs=[wp_vertices, wp_faces, wp_origin, wp.float64(length), nx, ny, nz, touch_weight],
-        outputs=[crossings],
+        outputs=[crossings, columns],
         device=device,
     )
     if not winding:
@@ -269,7 +270,7 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
             device=device,
         )
         return occupancy
-    status = _vote(vertices, wp_faces, crossings, shape, origin, length, device)
+    status = _vote(vertices, wp_faces, crossings, columns, shape, origin, length, device)
     # The z scatter again, of the mesh closed by its caps (the caps add signs, not hits).
     cap_vertices, cap_faces = _caps(vertices, faces)
     caps_wp = None
@@ -293,7 +294,7 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
                 nz,
                 weight,
             ],
-            outputs=[crossings],
+            outputs=[crossings, columns],
             device=device,
         )
     if len(cap_faces):
@@ -371,21 +372,22 @@ def _caps(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.concatenate([vertices, centroids]), cap_faces
 
 
-def _vote(vertices, wp_faces, z_crossings, shape, origin, length, device) -> wp.array:
+def _vote(vertices, wp_faces, z_crossings, z_columns, shape, origin, length, device) -> wp.array:
     """The votes of the winding fill: status bits (:mod:`rigwarp.kernels.voxelize`) per voxel, (nx, ny, nz) uint8.
 
     Signed crossings are counted from both ends of the columns along x, y and z (six rays per
-    voxel centre); ``z_crossings`` is the z scatter already made, packed with hit counts. The x
-    and y scatters reuse its memory in turn.
+    voxel centre); ``z_crossings`` and ``z_columns`` are the z scatter already made, packed with
+    hit counts. The x and y scatters reuse their memory in turn.
     """
     status = wp.zeros(shape, dtype=wp.uint8, device=device)
-    buffer = z_crossings
+    buffer, columns = z_crossings, z_columns
     for axis in (2, 0, 1):
         rotation = _ROTATIONS[axis]
         rotated = tuple(shape[a] for a in rotation)
         if axis != 2:
             buffer = z_crossings.reshape(rotated)
             buffer.zero_()
+            columns = wp.zeros(rotated[:2], dtype=wp.int32, device=device)
             wp.launch(
                 _kernels.scatter_crossings_kernel,
                 dim=wp_faces.shape[0],
@@ -397,11 +399,11 @@ def _vote(vertices, wp_faces, z_crossings, shape, origin, length, device) -> wp.
                     *rotated,
                     int(_kernels.TOUCH_WEIGHT),
                 ],
-                outputs=[buffer],
+                outputs=[buffer, columns],
                 device=device,
             )
         wp.launch(
-            _kernels.vote_columns_kernel, dim=rotated[:2], inputs=[buffer, axis], outputs=[status], device=device
+            _kernels.vote_columns_kernel, dim=rotated[:2], inputs=[buffer, columns, axis], outputs=[status], device=device
         )
     return status
 
