@@ -93,7 +93,7 @@ def main() -> int:
         for size in sizes:
             if size not in closed:
                 closed[size] = voxelize_timed(body, size, args.repeat, device)
-            body_wall, body_cpu, _ = closed[size]
+            _, body_cpu, _ = closed[size]
             ref_wall, ref_cpu, ref = voxelize_timed(mesh, size, args.repeat, device, every_run=True)
             new_wall, new_cpu, grid = voxelize_timed(mesh, size, args.repeat, device)
             differ = int(np.count_nonzero(grid.occupancy != ref.occupancy))

@@ -11,7 +11,13 @@ Two inside tests, both column-wise along +z:
 * Generalized winding number (meshes with holes): the same scan marks where columns meet the
   surface; between two such marks the winding number is smooth, so each run of voxels is
   sampled at its ends and middle and only filled voxel by voxel where the samples disagree
-  (:func:`fill_winding_kernel`).
+  (:func:`fill_winding_kernel`, the reference). :func:`fill_winding_votes_kernel` fills the
+  same runs by the same rule, taking each sample's answer from the cheapest test that decides
+  it: the signed crossings counted from both ends of its x, y and z columns where all six agree
+  (:func:`vote_columns_kernel`); else the mesh closed by cap fans over its holes, whose winding
+  number is an integer crossing count minus the caps' (small) winding number; else the mesh's
+  own winding number. :func:`check_votes_kernel` sends runs decided by votes back to be sampled
+  where they differ from an exactly decided neighbour with no surface between.
 
 Column-centre containment uses exact tie breaking: each edge function is evaluated with its
 endpoints in one canonical order (so the two triangles sharing an edge compute the same value
@@ -105,9 +111,9 @@ def scatter_crossings_kernel(
     centre lies strictly above the hit. With ``touch_weight = TOUCH_WEIGHT`` an entry packs the
     sign sum and the hit count (:func:`unpack_hits`), so it is 0 exactly where no hit lies below,
     and ``columns[i, j]`` gains the same for the whole column (shape (nx, ny)); with 0 an entry
-    is the sign sum alone and ``columns`` (any shape) is left alone. Launch with ``dim=face_count``; for columns along x or y,
-    pass the vertices, origin and grid sizes with their axes rotated (a cyclic permutation keeps
-    the crossing signs).
+    is the sign sum alone and ``columns`` (any shape) is left alone. Launch with
+    ``dim=face_count``; for columns along x or y, pass the vertices, origin and grid sizes with
+    their axes rotated (a cyclic permutation keeps the crossing signs).
     """
     tid = wp.tid()
     f = faces[tid]
@@ -443,7 +449,7 @@ def fill_winding_votes_kernel(
         last = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
         mid = int(0)  # noqa: RUF046 (Warp: a mutable int, not a constant)
         for k in range(start, stop):
-            count, signs = unpack_hits(closed_crossings[i, j, k])
+            _count, signs = unpack_hits(closed_crossings[i, j, k])
             depth += signs
             if k == start:
                 first = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
@@ -455,7 +461,7 @@ def fill_winding_votes_kernel(
         exact = first >= 2 or last >= 2 or mid >= 2
         depth = run_depth
         for k in range(start, stop):
-            count, signs = unpack_hits(closed_crossings[i, j, k])
+            _count, signs = unpack_hits(closed_crossings[i, j, k])
             depth += signs
             label = first
             if not uniform:
@@ -479,7 +485,9 @@ def disagrees(
 
 
 @wp.kernel
-def check_votes_kernel(occupancy: wp.array3d[wp.uint8], status: wp.array3d[wp.uint8], recheck_count: wp.array[wp.int32]):
+def check_votes_kernel(
+    occupancy: wp.array3d[wp.uint8], status: wp.array3d[wp.uint8], recheck_count: wp.array[wp.int32]
+):
     """Mark ``RECHECK`` on voted voxels that differ from an exact x or y neighbour with no surface between.
 
     The winding number is continuous off the surface, so such a pair means the votes were wrong

@@ -237,21 +237,23 @@ _ROTATIONS = {0: (1, 2, 0), 1: (2, 0, 1), 2: (0, 1, 2)}
 
 
 def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, device) -> wp.array:
-    """Launch the crossing scatter, then the crossings or winding fill: the occupancy, (nx, ny, nz) uint8."""
-    nx, ny, nz = shape
+    """Launch the crossing scatter, then the crossings or winding fill: the occupancy, (nx, ny, nz) uint8.
+
+    The winding fill votes first (:func:`_vote`), scatters the mesh closed by its caps
+    (:func:`_caps`) along z, fills every z run (:func:`rigwarp.kernels.voxelize.fill_winding_votes_kernel`),
+    then resamples runs whose votes an exactly decided neighbour contradicts until none is left;
+    the solid equals the reference fill's (``_SAMPLE_EVERY_RUN``), which queries winding numbers
+    for every run. Device memory: the int32 crossings, the uint8 status and occupancy (6 bytes
+    per voxel), a (nx, ny) int32 of column totals, and the two meshes' query structures.
+    """
+    nx, ny = shape[:2]
     winding = test is InsideTest.WINDING
     crossings = wp.zeros(shape, dtype=wp.int32, device=device)
     occupancy = wp.empty(shape, dtype=wp.uint8, device=device)
     wp_origin = wp.vec3d(*origin)
     touch_weight = int(_kernels.TOUCH_WEIGHT) if winding else 0
     columns = wp.zeros((nx, ny) if winding else (1, 1), dtype=wp.int32, device=device)
-    wp.launch(
-        _kernels.scatter_crossings_kernel,
-        dim=len(faces),
-        inputs=[wp_vertices, wp_faces, wp_origin, wp.float64(length), nx, ny, nz, touch_weight],
-        outputs=[crossings, columns],
-        device=device,
-    )
+    _scatter(wp_vertices, wp_faces, origin, length, shape, touch_weight, crossings, columns, device)
     if not winding:
         wp.launch(_kernels.fill_crossings_kernel, dim=(nx, ny), inputs=[crossings], outputs=[occupancy], device=device)
         return occupancy
@@ -273,37 +275,19 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
     status = _vote(vertices, wp_faces, crossings, columns, shape, origin, length, device)
     # The z scatter again, of the mesh closed by its caps (the caps add signs, not hits).
     cap_vertices, cap_faces = _caps(vertices, faces)
-    caps_wp = None
     crossings.zero_()
-    for scatter_vertices, scatter_faces, weight in (
-        (vertices, faces, int(_kernels.TOUCH_WEIGHT)),
-        (cap_vertices, cap_faces, 0),
-    ):
-        if len(scatter_faces) == 0:
-            continue
-        wp.launch(
-            _kernels.scatter_crossings_kernel,
-            dim=len(scatter_faces),
-            inputs=[
-                wp_vertices if scatter_vertices is vertices else wp.array(scatter_vertices, dtype=wp.vec3d, device=device),
-                wp_faces if scatter_faces is faces else wp.array(scatter_faces, dtype=wp.vec3i, device=device),
-                wp_origin,
-                wp.float64(length),
-                nx,
-                ny,
-                nz,
-                weight,
-            ],
-            outputs=[crossings, columns],
-            device=device,
-        )
+    _scatter(wp_vertices, wp_faces, origin, length, shape, int(_kernels.TOUCH_WEIGHT), crossings, columns, device)
+    caps_id, caps_wp = wp.uint64(0), None  # no caps: a closed mesh, whose winding number the crossings count
     if len(cap_faces):
+        wp_cap_vertices = wp.array(cap_vertices, dtype=wp.vec3d, device=device)
+        wp_cap_faces = wp.array(cap_faces, dtype=wp.vec3i, device=device)
+        _scatter(wp_cap_vertices, wp_cap_faces, origin, length, shape, 0, crossings, columns, device)
         caps_wp = wp.Mesh(
             points=wp.array(cap_vertices.astype(np.float32), dtype=wp.vec3, device=device),
             indices=wp.array(cap_faces.reshape(-1), dtype=wp.int32, device=device),
             support_winding_number=True,
         )
-    caps_id = caps_wp.id if caps_wp is not None else wp.uint64(0)
+        caps_id = caps_wp.id
     recheck_count = wp.zeros(1, dtype=wp.int32, device=device)
     recheck_only = 0
     while True:
@@ -316,7 +300,11 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
         )
         recheck_count.zero_()
         wp.launch(
-            _kernels.check_votes_kernel, dim=(nx, ny), inputs=[occupancy], outputs=[status, recheck_count], device=device
+            _kernels.check_votes_kernel,
+            dim=(nx, ny),
+            inputs=[occupancy],
+            outputs=[status, recheck_count],
+            device=device,
         )
         if int(recheck_count.numpy()[0]) == 0:  # (synchronization point!)
             return occupancy
@@ -388,24 +376,40 @@ def _vote(vertices, wp_faces, z_crossings, z_columns, shape, origin, length, dev
             buffer = z_crossings.reshape(rotated)
             buffer.zero_()
             columns = wp.zeros(rotated[:2], dtype=wp.int32, device=device)
-            wp.launch(
-                _kernels.scatter_crossings_kernel,
-                dim=wp_faces.shape[0],
-                inputs=[
-                    wp.array(vertices[:, rotation], dtype=wp.vec3d, device=device),
-                    wp_faces,
-                    wp.vec3d(*origin[list(rotation)]),
-                    wp.float64(length),
-                    *rotated,
-                    int(_kernels.TOUCH_WEIGHT),
-                ],
-                outputs=[buffer, columns],
-                device=device,
+            _scatter(
+                wp.array(vertices[:, rotation], dtype=wp.vec3d, device=device),
+                wp_faces,
+                origin[list(rotation)],
+                length,
+                rotated,
+                int(_kernels.TOUCH_WEIGHT),
+                buffer,
+                columns,
+                device,
             )
         wp.launch(
-            _kernels.vote_columns_kernel, dim=rotated[:2], inputs=[buffer, columns, axis], outputs=[status], device=device
+            _kernels.vote_columns_kernel,
+            dim=rotated[:2],
+            inputs=[buffer, columns, axis],
+            outputs=[status],
+            device=device,
         )
     return status
+
+
+def _scatter(vertices, faces, origin, length, shape, touch_weight, crossings, columns, device) -> None:
+    """Add the crossings of ``faces`` (Warp vec3i) of ``vertices`` (Warp vec3d) on a grid of ``shape`` to ``crossings``.
+
+    See :func:`rigwarp.kernels.voxelize.scatter_crossings_kernel`; ``columns`` gains the column
+    totals where ``touch_weight`` is set.
+    """
+    wp.launch(
+        _kernels.scatter_crossings_kernel,
+        dim=faces.shape[0],
+        inputs=[vertices, faces, wp.vec3d(*origin), wp.float64(length), *shape, touch_weight],
+        outputs=[crossings, columns],
+        device=device,
+    )
 
 
 def _signed_volume(vertices: wp.array, faces: wp.array, centre: np.ndarray, device) -> float:

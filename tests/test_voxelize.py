@@ -3,19 +3,19 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
 import warp as wp
 
+from rigwarp import voxelize as voxelize_module
 from rigwarp.errors import InputError
 from rigwarp.mesh_io import as_mesh, load_mesh
-from rigwarp.types import Mesh
-from rigwarp import voxelize as voxelize_module
 from rigwarp.mesh_topology import mesh_topology
+from rigwarp.types import Mesh
 from rigwarp.voxelize import InsideTest, estimate_voxelize_bytes, voxel_length, voxelize_mesh, voxelize_mesh_device
 
 from .kernels_for_tests import winding_dense_kernel
@@ -244,7 +244,7 @@ def test_caps_close_the_mesh():
 
 @pytest.mark.parametrize("length", [0.05, 0.031])
 def test_voted_winding_fill_equals_sampling_every_run(device, monkeypatch, length):
-    """Give the same solid from votes, caps and a few samples as from sampling every run, holes and nested shells included."""
+    """Give the same solid from votes, caps and few samples as from sampling every run (holes, nested shells)."""
     mesh = _holed_shells()
     with pytest.warns(UserWarning, match="boundary edges"):
         grid = voxelize_mesh(mesh, voxel_length=length, device=device)
