@@ -353,6 +353,8 @@ def unanimous(st: wp.uint8):
 def voxel_label(
     mesh: wp.uint64,
     caps: wp.uint64,
+    cap_centres: wp.array[wp.vec3d],
+    cap_bounds: wp.array[wp.vec2d],
     status: wp.array3d[wp.uint8],
     origin: wp.vec3d,
     voxel_length: wp.float64,
@@ -366,7 +368,10 @@ def voxel_label(
 
     Returns 0 / 1 (outside / inside) from the votes where ``votes_decide``, else 2 / 3: from the capped
     winding number ``depth`` minus the caps' (see :func:`fill_winding_votes_kernel`) where it is
-    further than ``CAP_MARGIN`` from 0.5, else from the mesh's own winding number.
+    further than ``CAP_MARGIN`` from 0.5 (without a caps query where ``cap_centres`` and
+    ``cap_bounds``, each cap's centre and (reach, area), bound the caps' winding number below
+    0.5 - ``CAP_MARGIN``: a triangle subtends at most its area over its distance squared), else
+    from the mesh's own winding number.
     """
     if votes_decide:
         return unanimous(status[i, j, k])
@@ -376,6 +381,21 @@ def voxel_label(
         float(origin[1] + (wp.float64(j) + half) * voxel_length),
         float(origin[2] + (wp.float64(k) + half) * voxel_length),
     )
+    # Far from every cap the integer depth alone decides.
+    centre = wp.vec3d(
+        origin[0] + (wp.float64(i) + half) * voxel_length,
+        origin[1] + (wp.float64(j) + half) * voxel_length,
+        origin[2] + (wp.float64(k) + half) * voxel_length,
+    )
+    bound = wp.float64(0.0)
+    for c in range(cap_centres.shape[0]):
+        gap = wp.length(centre - cap_centres[c]) - cap_bounds[c][0]
+        if gap <= wp.float64(0.0):
+            bound = wp.float64(1.0e30)
+        else:
+            bound += cap_bounds[c][1] / (wp.float64(4.0 * 3.14159265358979) * gap * gap)
+    if bound < wp.float64(0.5 - CAP_MARGIN):
+        return wp.where(depth > 0, 3, 2)
     winding = float(depth)
     if caps != wp.uint64(0):
         winding -= mesh_winding_number(caps, p, 2.0)
@@ -390,6 +410,8 @@ def voxel_label(
 def fill_winding_votes_kernel(
     mesh: wp.uint64,
     caps: wp.uint64,
+    cap_centres: wp.array[wp.vec3d],
+    cap_bounds: wp.array[wp.vec2d],
     closed_crossings: wp.array3d[wp.int32],
     origin: wp.vec3d,
     voxel_length: wp.float64,
@@ -452,11 +474,17 @@ def fill_winding_votes_kernel(
             _count, signs = unpack_hits(closed_crossings[i, j, k])
             depth += signs
             if k == start:
-                first = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
+                first = voxel_label(
+                    mesh, caps, cap_centres, cap_bounds, status, origin, voxel_length, i, j, k, depth, votes_decide
+                )
             if k == middle:
-                mid = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
+                mid = voxel_label(
+                    mesh, caps, cap_centres, cap_bounds, status, origin, voxel_length, i, j, k, depth, votes_decide
+                )
             if k == stop - 1:
-                last = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
+                last = voxel_label(
+                    mesh, caps, cap_centres, cap_bounds, status, origin, voxel_length, i, j, k, depth, votes_decide
+                )
         uniform = (first & 1) == (last & 1) and (first & 1) == (mid & 1)
         exact = first >= 2 or last >= 2 or mid >= 2
         depth = run_depth
@@ -465,7 +493,9 @@ def fill_winding_votes_kernel(
             depth += signs
             label = first
             if not uniform:
-                label = voxel_label(mesh, caps, status, origin, voxel_length, i, j, k, depth, votes_decide)
+                label = voxel_label(
+                    mesh, caps, cap_centres, cap_bounds, status, origin, voxel_length, i, j, k, depth, votes_decide
+                )
                 exact = exact or label >= 2
             occupancy[i, j, k] = wp.uint8(label & 1)
         if exact:

@@ -278,7 +278,12 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
     crossings.zero_()
     _scatter(wp_vertices, wp_faces, origin, length, shape, int(_kernels.TOUCH_WEIGHT), crossings, columns, device)
     caps_id, caps_wp = wp.uint64(0), None  # no caps: a closed mesh, whose winding number the crossings count
+    bounds = wp.zeros(0, dtype=wp.vec2d, device=device)
+    centres = wp.zeros(0, dtype=wp.vec3d, device=device)
     if len(cap_faces):
+        cap_bounds = _cap_bounds(cap_vertices, cap_faces, len(vertices))
+        centres = wp.array(cap_bounds[:, :3], dtype=wp.vec3d, device=device)
+        bounds = wp.array(cap_bounds[:, 3:], dtype=wp.vec2d, device=device)
         wp_cap_vertices = wp.array(cap_vertices, dtype=wp.vec3d, device=device)
         wp_cap_faces = wp.array(cap_faces, dtype=wp.vec3i, device=device)
         _scatter(wp_cap_vertices, wp_cap_faces, origin, length, shape, 0, crossings, columns, device)
@@ -294,7 +299,7 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
         wp.launch(
             _kernels.fill_winding_votes_kernel,
             dim=(nx, ny),
-            inputs=[mesh_wp.id, caps_id, crossings, wp_origin, wp.float64(length), recheck_only],
+            inputs=[mesh_wp.id, caps_id, centres, bounds, crossings, wp_origin, wp.float64(length), recheck_only],
             outputs=[status, occupancy],
             device=device,
         )
@@ -358,6 +363,26 @@ def _caps(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
     apex = len(vertices) + loop_of[index]
     cap_faces = np.stack([apex, b, a], axis=1).astype(np.int32)
     return np.concatenate([vertices, centroids]), cap_faces
+
+
+def _cap_bounds(cap_vertices: np.ndarray, cap_faces: np.ndarray, vertex_count: int) -> np.ndarray:
+    """Per cap (loop): centre, reach and area, shape (L, 5) float64 [mesh units, mesh units, mesh units^2].
+
+    The centre is the fan's apex, the reach the largest distance from it to a loop vertex (so the
+    fan lies in that ball) and the area the sum of the fan triangles' (unsigned) areas. They
+    bound the caps' winding number cheaply: a triangle subtends at most its area over its
+    distance squared, so from p, ``|w_caps(p)| <= sum(area / (4 pi (|p - centre| - reach)^2))``
+    over the caps p lies outside of.
+    """
+    loops = cap_faces[:, 0].astype(np.int64) - vertex_count
+    loop_count = len(cap_vertices) - vertex_count
+    centres = cap_vertices[vertex_count:]
+    apex, b, a = (cap_vertices[cap_faces[:, c]] for c in range(3))
+    reach = np.zeros(loop_count)
+    np.maximum.at(reach, loops, np.linalg.norm(b - apex, axis=1))
+    np.maximum.at(reach, loops, np.linalg.norm(a - apex, axis=1))
+    area = np.bincount(loops, weights=0.5 * np.linalg.norm(np.cross(b - apex, a - apex), axis=1), minlength=loop_count)
+    return np.column_stack([centres, reach, area])
 
 
 def _vote(vertices, wp_faces, z_crossings, z_columns, shape, origin, length, device) -> wp.array:
