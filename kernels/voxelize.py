@@ -415,19 +415,21 @@ def fill_winding_votes_kernel(
     closed_crossings: wp.array3d[wp.int32],
     origin: wp.vec3d,
     voxel_length: wp.float64,
+    use_votes: int,
     recheck_only: int,
     status: wp.array3d[wp.uint8],
     occupancy: wp.array3d[wp.uint8],
 ):
     """Fill the z runs of column (i, j) as :func:`fill_winding_kernel` does, each voxel's answer from the cheapest test.
 
-    Runs are those of :func:`fill_winding_kernel` (split where ``closed_crossings`` records a hit of
-    the mesh just below), filled by its rule: the first, middle and last voxel's answers, where they agree
-    for the whole run, else every voxel's own. An answer comes from :func:`voxel_label`: the
-    votes where unanimous; else the mesh closed by the cap fans ``caps`` (each boundary loop
-    fanned from its centroid), whose winding number is the integer depth counted from
-    ``closed_crossings`` (the z scatter of mesh and caps, packed with the mesh's hit counts)
-    minus the caps' own (``caps`` 0: no caps, a closed mesh); else, within ``CAP_MARGIN`` of 0.5,
+    Runs are those of :func:`fill_winding_kernel` (split where ``closed_crossings`` records a
+    hit of the mesh just below), filled by its rule: the first, middle and last voxel's answers,
+    where they agree for the whole run, else every voxel's own. An answer comes from
+    :func:`voxel_label`: the votes where unanimous (with ``use_votes`` set); else the mesh
+    closed by the cap fans ``caps`` (each boundary loop fanned from its centroid), whose winding
+    number is the integer depth counted from ``closed_crossings`` (the z scatter of mesh and
+    caps, packed with the mesh's hit counts) minus the caps' own (``caps`` 0: no caps, a closed
+    mesh); else, within ``CAP_MARGIN`` of 0.5,
     the mesh's own winding number. Runs decided by more than votes are marked ``EXACT``. With
     ``recheck_only`` set, only runs holding a ``RECHECK`` voxel are visited, and those are
     filled from the mesh's winding numbers alone. Each thread owns its column.
@@ -462,7 +464,7 @@ def fill_winding_votes_kernel(
             continue
         # The votes decide a run only where every voxel of it has the same unanimous vote.
         vote = unanimous(status[i, j, start])
-        votes_decide = vote >= 0
+        votes_decide = use_votes != 0 and vote >= 0
         for k in range(start + 1, stop):
             if unanimous(status[i, j, k]) != vote:
                 votes_decide = False

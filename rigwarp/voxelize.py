@@ -239,11 +239,12 @@ _ROTATIONS = {0: (1, 2, 0), 1: (2, 0, 1), 2: (0, 1, 2)}
 def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, device) -> wp.array:
     """Launch the crossing scatter, then the crossings or winding fill: the occupancy, (nx, ny, nz) uint8.
 
-    The winding fill votes first (:func:`_vote`), scatters the mesh closed by its caps
-    (:func:`_caps`) along z, fills every z run (:func:`rigwarp.kernels.voxelize.fill_winding_votes_kernel`),
-    then resamples runs whose votes an exactly decided neighbour contradicts until none is left;
-    the solid equals the reference fill's (``_SAMPLE_EVERY_RUN``), which queries winding numbers
-    for every run. Device memory: the int32 crossings, the uint8 status and occupancy (6 bytes
+    The winding fill votes first (:func:`_vote`; only where the caps' zone is large, see
+    ``_VOTE_ZONE_FRACTION``), scatters the mesh closed by its caps (:func:`_caps`) along z,
+    fills every z run (:func:`rigwarp.kernels.voxelize.fill_winding_votes_kernel`), then
+    resamples runs whose votes an exactly decided neighbour contradicts until none is left; the
+    solid equals the reference fill's (``_SAMPLE_EVERY_RUN``), which queries winding numbers for
+    every run. Device memory: the int32 crossings, the uint8 status and occupancy (6 bytes
     per voxel), a (nx, ny) int32 of column totals, and the two meshes' query structures.
     """
     nx, ny = shape[:2]
@@ -272,18 +273,21 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
             device=device,
         )
         return occupancy
-    status = _vote(vertices, wp_faces, crossings, columns, shape, origin, length, device)
-    # The z scatter again, of the mesh closed by its caps (the caps add signs, not hits).
     cap_vertices, cap_faces = _caps(vertices, faces)
-    crossings.zero_()
-    _scatter(wp_vertices, wp_faces, origin, length, shape, int(_kernels.TOUCH_WEIGHT), crossings, columns, device)
+    cap_bounds = _cap_bounds(cap_vertices, cap_faces, len(vertices))
+    use_votes = _cap_zone_fraction(cap_bounds, shape, length) > _VOTE_ZONE_FRACTION
+    if use_votes:
+        status = _vote(vertices, wp_faces, crossings, columns, shape, origin, length, device)
+        # The z scatter again, of the mesh (the x and y scatters took its memory).
+        crossings.zero_()
+        _scatter(wp_vertices, wp_faces, origin, length, shape, int(_kernels.TOUCH_WEIGHT), crossings, columns, device)
+    else:
+        status = wp.zeros(shape, dtype=wp.uint8, device=device)
     caps_id, caps_wp = wp.uint64(0), None  # no caps: a closed mesh, whose winding number the crossings count
-    bounds = wp.zeros(0, dtype=wp.vec2d, device=device)
-    centres = wp.zeros(0, dtype=wp.vec3d, device=device)
+    centres = wp.array(cap_bounds[:, :3], dtype=wp.vec3d, device=device)
+    bounds = wp.array(cap_bounds[:, 3:], dtype=wp.vec2d, device=device)
     if len(cap_faces):
-        cap_bounds = _cap_bounds(cap_vertices, cap_faces, len(vertices))
-        centres = wp.array(cap_bounds[:, :3], dtype=wp.vec3d, device=device)
-        bounds = wp.array(cap_bounds[:, 3:], dtype=wp.vec2d, device=device)
+        # The caps add signs, not hits: the runs stay the mesh's.
         wp_cap_vertices = wp.array(cap_vertices, dtype=wp.vec3d, device=device)
         wp_cap_faces = wp.array(cap_faces, dtype=wp.vec3i, device=device)
         _scatter(wp_cap_vertices, wp_cap_faces, origin, length, shape, 0, crossings, columns, device)
@@ -299,10 +303,22 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
         wp.launch(
             _kernels.fill_winding_votes_kernel,
             dim=(nx, ny),
-            inputs=[mesh_wp.id, caps_id, centres, bounds, crossings, wp_origin, wp.float64(length), recheck_only],
+            inputs=[
+                mesh_wp.id,
+                caps_id,
+                centres,
+                bounds,
+                crossings,
+                wp_origin,
+                wp.float64(length),
+                int(use_votes),
+                recheck_only,
+            ],
             outputs=[status, occupancy],
             device=device,
         )
+        if not use_votes:
+            return occupancy  # every run decided from caps or winding numbers: nothing to check
         recheck_count.zero_()
         wp.launch(
             _kernels.check_votes_kernel,
@@ -314,6 +330,25 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
         if int(recheck_count.numpy()[0]) == 0:  # (synchronization point!)
             return occupancy
         recheck_only = 1
+
+
+# The votes (three scatters and column passes and a check pass over the grid) pay where most of
+# the grid is near a cap: there, without them, every run sample costs a caps query. Measured (CPU
+# time, best of 5, both give the same solid): without votes Superhero (zone 0.1 % of the grid) is
+# 1.5x faster, spacesuit (1.8 %), witch (15 %) and zombie-chubby (24 %) within 10 % at 0.65 % and
+# 0.4 % (zombie 1.3x faster at 0.4 %); base.obj with every group (zone 100 %) is 1.7x faster with
+# votes. Half the grid splits the two groups.
+_VOTE_ZONE_FRACTION = 0.5
+
+
+def _cap_zone_fraction(cap_bounds: np.ndarray, shape, length: float) -> float:
+    """Share of the grid close enough to a cap for its own bound to reach 0.5 - CAP_MARGIN (balls summed)."""
+    if len(cap_bounds) == 0:
+        return 0.0
+    reach, area = cap_bounds[:, 3], cap_bounds[:, 4]
+    radius = reach + np.sqrt(area / (4.0 * np.pi * (0.5 - float(_kernels.CAP_MARGIN))))
+    volume = float(np.sum(4.0 / 3.0 * np.pi * radius**3)) / length**3
+    return min(volume / float(np.prod(shape)), 1.0)
 
 
 def _caps(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -374,6 +409,8 @@ def _cap_bounds(cap_vertices: np.ndarray, cap_faces: np.ndarray, vertex_count: i
     distance squared, so from p, ``|w_caps(p)| <= sum(area / (4 pi (|p - centre| - reach)^2))``
     over the caps p lies outside of.
     """
+    if len(cap_faces) == 0:
+        return np.zeros((0, 5))
     loops = cap_faces[:, 0].astype(np.int64) - vertex_count
     loop_count = len(cap_vertices) - vertex_count
     centres = cap_vertices[vertex_count:]

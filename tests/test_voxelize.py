@@ -242,10 +242,12 @@ def test_caps_close_the_mesh():
     assert len(voxelize_module._caps(sphere.vertices, sphere.faces)[1]) == 0
 
 
+@pytest.mark.parametrize("votes", [True, False])
 @pytest.mark.parametrize("length", [0.05, 0.031])
-def test_voted_winding_fill_equals_sampling_every_run(device, monkeypatch, length):
-    """Give the same solid from votes, caps and few samples as from sampling every run (holes, nested shells)."""
+def test_voted_winding_fill_equals_sampling_every_run(device, monkeypatch, length, votes):
+    """Give the same solid from votes (or none), caps and few samples as from sampling every run."""
     mesh = _holed_shells()
+    monkeypatch.setattr(voxelize_module, "_VOTE_ZONE_FRACTION", -1.0 if votes else 2.0)
     with pytest.warns(UserWarning, match="boundary edges"):
         grid = voxelize_mesh(mesh, voxel_length=length, device=device)
     reference = _sampled_every_run(monkeypatch, mesh, voxel_length=length, device=device)
@@ -276,11 +278,13 @@ def test_open_characters_voxelize_as_sampling_every_run(shared_data, monkeypatch
         assert mesh_topology(np.asarray(mesh.faces), mesh.vertices).boundary_edge_count > 100, name
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the holes' warning
-            grid = voxelize_mesh(mesh, voxel_size=voxel_size, device="cpu")
             reference = _sampled_every_run(monkeypatch, mesh, voxel_size=voxel_size, device="cpu")
-        assert grid.voxel_count > 40_000, name
-        differ = np.count_nonzero(grid.occupancy != reference.occupancy)
-        assert differ == 0, f"{name} at {voxel_size}: {differ} voxels differ of {reference.voxel_count}"
+            for votes in (True, False):
+                monkeypatch.setattr(voxelize_module, "_VOTE_ZONE_FRACTION", -1.0 if votes else 2.0)
+                grid = voxelize_mesh(mesh, voxel_size=voxel_size, device="cpu")
+                assert grid.voxel_count > 40_000, name
+                differ = np.count_nonzero(grid.occupancy != reference.occupancy)
+                assert differ == 0, f"{name} at {voxel_size}, votes {votes}: {differ} of {reference.voxel_count} differ"
 
 
 @pytest.mark.parametrize("padding", [1, 3])
