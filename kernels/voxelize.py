@@ -371,7 +371,7 @@ def voxel_label(
     further than ``CAP_MARGIN`` from 0.5 (without a caps query where ``cap_centres`` and
     ``cap_bounds``, each cap's centre and (reach, area), bound the caps' winding number below
     0.5 - ``CAP_MARGIN``: a triangle subtends at most its area over its distance squared), else
-    from the mesh's own winding number.
+    from the mesh's own winding number; 4 where that is needed and ``mesh`` is 0 (not built).
     """
     if votes_decide:
         return unanimous(status[i, j, k])
@@ -403,6 +403,8 @@ def voxel_label(
         return 3
     if winding < 0.5 - CAP_MARGIN:
         return 2
+    if mesh == wp.uint64(0):
+        return 4  # the mesh's query structure is not built yet: decide later
     return wp.where(mesh_winding_number(mesh, p, 2.0) > 0.5, 3, 2)
 
 
@@ -419,6 +421,7 @@ def fill_winding_votes_kernel(
     recheck_only: int,
     status: wp.array3d[wp.uint8],
     occupancy: wp.array3d[wp.uint8],
+    deferred_count: wp.array[wp.int32],
 ):
     """Fill the z runs of column (i, j) as :func:`fill_winding_kernel` does, each voxel's answer from the cheapest test.
 
@@ -432,8 +435,10 @@ def fill_winding_votes_kernel(
     mesh); else, within ``CAP_MARGIN`` of 0.5,
     the mesh's own winding number. Runs decided by more than votes are marked ``EXACT``. With
     ``recheck_only`` set, only runs holding a ``RECHECK`` voxel are visited, and those are
-    filled from the mesh's winding numbers alone. Each thread owns its column.
-    Launch with ``dim=(nx, ny)``.
+    filled from the mesh's winding numbers alone. With ``mesh`` 0 (its query structure not
+    built: most meshes never need it), a run that needs a mesh query is marked ``RECHECK`` and
+    counted in ``deferred_count`` (an integer sum: the same in any order) for a recheck pass.
+    Each thread owns its column. Launch with ``dim=(nx, ny)``.
     """
     i, j = wp.tid()
     nz = status.shape[2]
@@ -487,22 +492,29 @@ def fill_winding_votes_kernel(
                 last = voxel_label(
                     mesh, caps, cap_centres, cap_bounds, status, origin, voxel_length, i, j, k, depth, votes_decide
                 )
-        uniform = (first & 1) == (last & 1) and (first & 1) == (mid & 1)
-        exact = first >= 2 or last >= 2 or mid >= 2
-        depth = run_depth
-        for k in range(start, stop):
-            _count, signs = unpack_hits(closed_crossings[i, j, k])
-            depth += signs
-            label = first
-            if not uniform:
-                label = voxel_label(
-                    mesh, caps, cap_centres, cap_bounds, status, origin, voxel_length, i, j, k, depth, votes_decide
-                )
-                exact = exact or label >= 2
-            occupancy[i, j, k] = wp.uint8(label & 1)
-        if exact:
+        deferred = first == 4 or last == 4 or mid == 4
+        if not deferred:
+            uniform = (first & 1) == (last & 1) and (first & 1) == (mid & 1)
+            exact = first >= 2 or last >= 2 or mid >= 2
+            depth = run_depth
             for k in range(start, stop):
-                status[i, j, k] = status[i, j, k] | wp.uint8(EXACT)
+                _count, signs = unpack_hits(closed_crossings[i, j, k])
+                depth += signs
+                label = first
+                if not uniform:
+                    label = voxel_label(
+                        mesh, caps, cap_centres, cap_bounds, status, origin, voxel_length, i, j, k, depth, votes_decide
+                    )
+                    exact = exact or label >= 2
+                    deferred = deferred or label == 4
+                occupancy[i, j, k] = wp.uint8(label & 1)
+            if exact and not deferred:
+                for k in range(start, stop):
+                    status[i, j, k] = status[i, j, k] | wp.uint8(EXACT)
+        if deferred:
+            for k in range(start, stop):
+                status[i, j, k] = status[i, j, k] | wp.uint8(RECHECK)
+            wp.atomic_add(deferred_count, 0, 1)
         start = stop
 
 

@@ -258,13 +258,9 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
     if not winding:
         wp.launch(_kernels.fill_crossings_kernel, dim=(nx, ny), inputs=[crossings], outputs=[occupancy], device=device)
         return occupancy
-    mesh_wp = wp.Mesh(
-        points=wp.array(vertices.astype(np.float32), dtype=wp.vec3, device=device),
-        indices=wp.array(faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=device),
-        support_winding_number=True,
-    )
-    max_dist = float(4.0 * np.linalg.norm(np.array(shape) * length) + 1.0)
     if _SAMPLE_EVERY_RUN:
+        mesh_wp = _winding_mesh(vertices, faces, device)
+        max_dist = float(4.0 * np.linalg.norm(np.array(shape) * length) + 1.0)
         wp.launch(
             _kernels.fill_winding_kernel,
             dim=(nx, ny),
@@ -297,14 +293,17 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
             support_winding_number=True,
         )
         caps_id = caps_wp.id
+    # The mesh's own query structure only where some run needs it (a pass without it defers those).
+    mesh_wp = None
     recheck_count = wp.zeros(1, dtype=wp.int32, device=device)
     recheck_only = 0
     while True:
+        recheck_count.zero_()
         wp.launch(
             _kernels.fill_winding_votes_kernel,
             dim=(nx, ny),
             inputs=[
-                mesh_wp.id,
+                mesh_wp.id if mesh_wp is not None else wp.uint64(0),
                 caps_id,
                 centres,
                 bounds,
@@ -314,9 +313,13 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
                 int(use_votes),
                 recheck_only,
             ],
-            outputs=[status, occupancy],
+            outputs=[status, occupancy, recheck_count],
             device=device,
         )
+        if mesh_wp is None and int(recheck_count.numpy()[0]) > 0:  # (synchronization point!)
+            mesh_wp = _winding_mesh(vertices, faces, device)
+            recheck_only = 1
+            continue
         if not use_votes:
             return occupancy  # every run decided from caps or winding numbers: nothing to check
         recheck_count.zero_()
@@ -329,7 +332,18 @@ def _fill(vertices, faces, wp_vertices, wp_faces, shape, origin, length, test, d
         )
         if int(recheck_count.numpy()[0]) == 0:  # (synchronization point!)
             return occupancy
+        if mesh_wp is None:
+            mesh_wp = _winding_mesh(vertices, faces, device)
         recheck_only = 1
+
+
+def _winding_mesh(vertices: np.ndarray, faces: np.ndarray, device) -> wp.Mesh:
+    """The mesh as a Warp mesh with winding-number support (float32 points, as the queries take them)."""
+    return wp.Mesh(
+        points=wp.array(vertices.astype(np.float32), dtype=wp.vec3, device=device),
+        indices=wp.array(faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=device),
+        support_winding_number=True,
+    )
 
 
 # The votes (three scatters and column passes and a check pass over the grid) pay where most of
