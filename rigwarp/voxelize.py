@@ -384,21 +384,22 @@ def _caps(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
     heads = welded[:, [1, 2, 0]].reshape(-1)
     corners = faces.reshape(-1)
     next_corners = faces[:, [1, 2, 0]].reshape(-1)
-    low, high = np.minimum(tails, heads), np.maximum(tails, heads)
-    keys, inverse = np.unique(low * (int(weld.max()) + 1) + high, return_inverse=True)
-    net = np.bincount(inverse.reshape(-1), weights=np.where(tails < heads, 1, -1), minlength=len(keys)).astype(np.int64)
-    # One representative directed edge per key, in the direction of its excess.
-    first = np.full(len(keys), -1, dtype=np.int64)
-    first[inverse.reshape(-1)[::-1]] = np.arange(len(tails))[::-1]
-    open_keys = np.flatnonzero(net != 0)
-    if len(open_keys) == 0:
+    keys = np.minimum(tails, heads) * (int(weld.max()) + 1) + np.maximum(tails, heads)
+    # One sort of the undirected edge keys: per key the net count (ascending minus descending).
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    starts = np.flatnonzero(np.concatenate([[True], sorted_keys[1:] != sorted_keys[:-1]]))
+    net = np.add.reduceat(np.where(tails < heads, 1, -1)[order], starts)
+    open_groups = np.flatnonzero(net != 0)
+    if len(open_groups) == 0:
         return vertices, np.zeros((0, 3), dtype=np.int32)
-    rep = first[open_keys]
+    # One representative directed edge per open key (its first), turned to the excess' direction.
+    rep = order[starts[open_groups]]
     forward = tails[rep] < heads[rep]
-    same = forward == (net[open_keys] > 0)
+    same = forward == (net[open_groups] > 0)
     a = np.where(same, corners[rep], next_corners[rep])
     b = np.where(same, next_corners[rep], corners[rep])
-    repeat = np.abs(net[open_keys])
+    repeat = np.abs(net[open_groups])
     a, b = np.repeat(a, repeat), np.repeat(b, repeat)
     used = np.unique(np.concatenate([weld[a], weld[b]]))
     index = np.searchsorted(used, weld[a])
