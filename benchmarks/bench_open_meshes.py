@@ -150,6 +150,8 @@ def main() -> int:
             "'every run' samples every z run from winding numbers (the fill before the votes); 'voted' is the "
             "library's fill; 'closed body' is the MakeHuman body (signed crossings, no winding numbers) at the "
             "same voxel size. 'voxels differing' compares voted against every run.",
+            'base.obj is read with every group (`groups=["*"]`: helpers and joint cubes, 784 boundary edges); '
+            "as `load_mesh` reads it by default (helper groups left out) it is the closed body.",
             "",
             markdown_table(header, rows),
         ]
