@@ -53,6 +53,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from .errors import InputError, SkeletonError
+from .hands import fit_hands
 from .limb_picks import LimbPick, resolve_limb_nodes
 from .limb_tags import LIMBS, LimbJoints, find_limb_joints
 from .placement import (
@@ -67,7 +68,7 @@ from .placement import (
 )
 from .polyline import arc_lengths, at_arc_length
 from .transforms import align_directions, compose, local_from_world
-from .types import GeometricSkeleton, LogicSkeleton, Rig
+from .types import GeometricSkeleton, LogicSkeleton, Mesh, Rig
 
 __all__ = ["JOINT_PLACEMENTS", "LIMBS", "assign_root", "fit", "resolve_limb_nodes"]
 
@@ -121,6 +122,8 @@ def fit(
     limbs: Mapping[str, LimbPick] | str = "auto",
     limb_joints: Mapping[str, str] | None = None,
     joint_placement: str = "refined",
+    mesh: Mesh | None = None,
+    hands: bool = True,
 ) -> Rig:
     """Fit a logic skeleton into a geometric skeleton.
 
@@ -192,6 +195,7 @@ def fit(
     chain_moved = _move_chain_joints_inside(positions, placed_by, curves, solid)
 
     rotations = _orient(logic, rest_world, positions, chain_scale, tags.hips, global_scale)
+    hand_report = fit_hands(logic, positions, rotations, fitted, tags, mesh, geometric) if hands and mesh is not None else {}
     carried_moved = _move_carried_joints_inside(positions, logic.parents, fitted, tags.hips, solid)
     bind = compose(rotations @ rest_world[:, :3, :3], positions)
     return Rig(
@@ -209,6 +213,7 @@ def fit(
             "chain_joints_moved_inside": chain_moved,
             "carried_joints_moved_inside": carried_moved,
             "joints_moved_inside": chain_moved + carried_moved,
+            **hand_report,
         },
     )
 

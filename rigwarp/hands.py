@@ -1,0 +1,348 @@
+"""Fingers fitted into the mesh at a finer voxel size (issue 17).
+
+The body's geometric skeleton is extracted at about 0.65 % of the height, coarser than a finger, so
+:func:`rigwarp.fit.fit` places only the hand chain (the middle finger on the arm's curve) and carries
+every other finger joint rigidly with the hand. :func:`fit_hands` then refits each hand:
+
+1. **Local grid.** The mesh vertices within reach of the fitted wrist (the logic hand's reach, scaled
+   to the fit, plus a quarter) and beyond the wrist's plane (normal: wrist -> hand end) bound a box,
+   voxelized at ``wrist radius / HAND_VOXELS_PER_RADIUS`` (about 0.17 % of the height on the benchmark's
+   adults) with the same crossing fill as the body (:mod:`rigwarp.voxelize`), only on the columns of
+   the box. The voxels behind the wrist plane are cleared and the 26-component holding the hand end
+   is kept (a hand resting on a thigh keeps only the hand).
+2. **Hand tree.** The component is thinned (:mod:`rigwarp.thin`) and walked into a tree
+   (:mod:`rigwarp.tree`); its end nodes but the one at the wrist are finger tips, each with a branch:
+   the tree path from the tip toward the wrist up to where it meets another tip's path.
+3. **Labels.** The logic skeleton's finger chains (each child of the hand joint down to a leaf) get
+   names where their joint names say (``thumb``, ``index``, ``middle``, ``ring``, ``pinky``/``little``;
+   MakeHuman's ``finger1`` .. ``finger5``), else the thumb is the chain whose rest direction turns
+   farthest from the hand's main direction. On the mesh, the thumb is the branch that leaves the path
+   to the wrist nearest the wrist (the thumb's base is at the wrist, the others at the knuckles); the
+   other fingers are ordered across the palm, from the thumb side, by their tips' position along the
+   axis from the middle of the other tips toward the thumb's base.
+4. **Placement.** Each labelled chain (hand joint -> its tip) is placed by normalized arc length on its
+   geometric path: the fitted wrist, then the tree path from the wrist end to the finger's tip.
+5. **Unseparated fingers.** Where the tree has fewer finger branches than the logic skeleton has
+   fingers (a mitten, a fist, fingers fused at this voxel size), the carried joints are kept (the
+   skeleton's proportions along the hand's axis) and each is moved into the hand's solid, toward the
+   wrist; the hand is counted in the report's ``hands_unseparated``.
+
+Orientations follow :func:`rigwarp.fit.fit`'s convention: the hand joint takes the least-squares
+rotation of its rest child directions onto the fitted ones, and each finger joint its parent's, plus
+the shortest arc onto its fitted bone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .limb_tags import LimbJoints, normalize_joint_name
+from .placement import SolidDistance, pull_inside
+from .polyline import arc_lengths, at_arc_length
+from .transforms import align_directions
+from .types import GeometricSkeleton, LogicSkeleton, Mesh, VoxelGrid
+
+__all__ = ["FINGER_NAMES", "HAND_VOXELS_PER_RADIUS", "HandTree", "finger_chains", "fit_hands", "hand_tree"]
+
+FINGER_NAMES = ("thumb", "index", "middle", "ring", "pinky")
+"""Finger labels, thumb first, then across the palm."""
+HAND_VOXELS_PER_RADIUS = 8.0
+"""Voxels per wrist radius of the hand's grid: fingers about a third of the wrist's radius thick get
+2-3 voxels of radius, and the gaps between fingers in a rest pose at least one voxel."""
+_FINGER_WORDS = {"thumb": 0, "index": 1, "pointer": 1, "middle": 2, "ring": 3, "pinky": 4, "little": 4}
+_MIN_BRANCH = 0.15  # shorter branches (in hand lengths, wrist -> mean tip) are spurs: a finger is about 0.4
+_REACH_MARGIN = 1.25  # the hand's box reaches this much beyond the logic hand's (scaled) reach
+
+
+@dataclass
+class HandTree:
+    """The fine tree of one hand.
+
+    Attributes:
+        geometric: The hand's geometric skeleton (its own grid, ``voxel_length`` finer than the body's).
+        wrist_node: The node nearest the fitted wrist.
+        tips: Finger-tip end nodes, shape (B,), int64.
+        bases: For each tip, the node where its branch meets another tip's path to the wrist, (B,).
+    """
+
+    geometric: GeometricSkeleton
+    wrist_node: int
+    tips: np.ndarray
+    bases: np.ndarray
+
+
+def finger_chains(logic: LogicSkeleton, hand: int) -> list[list[int]]:
+    """The finger chains below joint ``hand``: each child's joints down to a leaf (first child at forks)."""
+    chains = []
+    for child in logic.children(hand):
+        chain = [int(child)]
+        while len(kids := logic.children(chain[-1])):
+            chain.append(int(kids[0]))
+        chains.append(chain)
+    return chains
+
+
+def _finger_label(logic: LogicSkeleton, chain: list[int]) -> int | None:
+    """Index in :data:`FINGER_NAMES` from the chain's joint names, or None where none names a finger."""
+    for j in chain:
+        side, words = normalize_joint_name(logic.joint_names[j])
+        for w in words:
+            if w in _FINGER_WORDS:
+                return _FINGER_WORDS[w]
+        if len(words) >= 2 and words[0] == "finger" and words[1] in "12345":  # MakeHuman: finger1 is the thumb
+            return int(words[1]) - 1
+    return None
+
+
+def hand_tree(
+    mesh: Mesh, wrist: np.ndarray, end: np.ndarray, reach: float, voxel_length: float, behind: float, *, device=None
+) -> HandTree | None:
+    """Voxelize, thin and walk the hand beyond ``wrist`` (3,) toward ``end`` (3,) [mesh units].
+
+    Args:
+        mesh: The body mesh, counter-clockwise outward.
+        wrist, end: The fitted wrist and the hand chain's end point [mesh units].
+        reach [mesh units]: Largest distance from the wrist to any hand vertex taken.
+        behind [mesh units]: How far behind the wrist (against wrist -> end) the hand's box starts.
+        voxel_length [mesh units]: The hand grid's voxel edge.
+        device: Warp device.
+
+    Returns:
+        The hand's tree, or None where the hand has no voxels at this size.
+    """
+    import warp as wp
+    from scipy import ndimage
+
+    from . import voxelize as _voxelize
+    from .thin import thin_voxels
+    from .tree import build_skeleton_tree
+
+    axis = end - wrist
+    axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
+    vertices, faces = mesh.vertices, mesh.faces
+    # The plane lies one wrist radius behind the fitted wrist: the fit may put the wrist a little
+    # distal, and a plane through it would cut the thumb's base off the hand.
+    near = (np.linalg.norm(vertices - wrist, axis=1) < reach) & ((vertices - wrist) @ axis > -behind)
+    if not near.any():
+        return None
+    lo = vertices[near].min(axis=0) - 2.0 * voxel_length
+    hi = vertices[near].max(axis=0) + 2.0 * voxel_length
+    shape = tuple(int(n) for n in np.ceil((hi - lo) / voxel_length))
+    # Only triangles over the box's (x, y) columns can cross them (the fill runs along +z).
+    corners = vertices[faces]
+    low, high = corners.min(axis=1), corners.max(axis=1)
+    over = np.all((high[:, :2] >= lo[:2]) & (low[:, :2] <= hi[:2]), axis=1)
+    box_faces = faces[over]
+    device = wp.get_device(device)
+    wp_vertices = wp.array(vertices, dtype=wp.vec3d, device=device)
+    wp_faces = wp.array(box_faces.astype(np.int32), dtype=wp.vec3i, device=device)
+    occupancy = _voxelize._fill(
+        vertices, box_faces, wp_vertices, wp_faces, shape, lo, voxel_length, _voxelize.InsideTest.CROSSINGS, device
+    ).numpy()
+    centres = lo + (np.indices(shape).reshape(3, -1).T + 0.5) * voxel_length
+    cut = ((centres - wrist) @ axis < -behind) | (np.linalg.norm(centres - wrist, axis=1) > reach)
+    occupancy.reshape(-1)[cut] = 0
+    labels, count = ndimage.label(occupancy, structure=np.ones((3, 3, 3)))
+    if count == 0:
+        return None
+    solid_voxels = np.argwhere(labels > 0)
+    at_end = solid_voxels[np.argmin(np.linalg.norm(lo + (solid_voxels + 0.5) * voxel_length - end, axis=1))]
+    occupancy = (labels == labels[tuple(at_end)]).astype(np.uint8)
+    solid = VoxelGrid(occupancy, lo, voxel_length)
+    curve = thin_voxels(solid, device=device)
+    if int(curve.occupancy.sum()) < 2:
+        return None
+    geometric = build_skeleton_tree(curve, solid)
+    # The wrist node is the tree's node nearest the wrist: the forearm's stub behind it may have
+    # been pruned, and then the end nearest the wrist is the thumb's tip.
+    wrist_node = int(np.argmin(np.linalg.norm(geometric.positions - wrist, axis=1)))
+    tips = np.array([e for e in geometric.end_nodes if e != wrist_node and (geometric.positions[e] - wrist) @ axis > 0],
+                    dtype=np.int64)
+    if len(tips) == 0:
+        return None
+    paths = [set(geometric.path(int(t), wrist_node).tolist()) for t in tips]
+    bases = []
+    for i, tip in enumerate(tips):
+        path = geometric.path(int(tip), wrist_node)
+        others = set().union(*(p for k, p in enumerate(paths) if k != i)) if len(tips) > 1 else {wrist_node}
+        bases.append(int(next(n for n in path if n in others)))
+    return HandTree(geometric, wrist_node, tips, np.array(bases, dtype=np.int64))
+
+
+def fit_hands(
+    logic: LogicSkeleton,
+    positions: np.ndarray,
+    rotations: np.ndarray,
+    fitted: np.ndarray,
+    tags: LimbJoints,
+    mesh: Mesh,
+    geometric: GeometricSkeleton,
+    *,
+    device=None,
+) -> dict:
+    """Refit the finger joints of both hands into the mesh (``positions``, ``rotations``, ``fitted`` in place).
+
+    Args:
+        logic: The logic skeleton being fitted.
+        positions [mesh units]: Every joint's fitted position (J, 3), the fingers carried.
+        rotations: World delta rotations (J, 3, 3) (see :func:`rigwarp.fit.fit`).
+        fitted: Which joints are placed on the body's curves (J,), bool; the refitted fingers are added.
+        tags: The logic skeleton's limb joints.
+        mesh: The body mesh the geometric skeleton was extracted from [mesh units].
+        geometric: The body's geometric skeleton.
+        device: Warp device.
+
+    Returns:
+        Report entries for ``rig.diagnostics``: ``hands_fitted`` (hands whose fingers were matched to
+        branches), ``hands_unseparated`` (hands placed along the hand's axis instead),
+        ``hand_seconds`` [s] (both hands) and ``hand_voxel_length`` [mesh units] (the last hand's).
+    """
+    start = time.perf_counter()
+    report = {"hands_fitted": 0, "hands_unseparated": 0, "hand_voxel_length": float("nan")}
+    rest = logic.world_rest_transforms()[:, :3, 3]
+    for tag in ("left_hand", "right_hand"):
+        hand = tags.joints.get(tag)
+        chains = finger_chains(logic, hand) if hand is not None else []
+        if len(chains) < 2 or np.isnan(positions[hand]).any():
+            continue
+        wrist = positions[hand].copy()
+        end = positions[tags.ends[tag]]
+        logic_length = float(np.linalg.norm(rest[tags.ends[tag]] - rest[hand]))
+        scale = float(np.linalg.norm(end - wrist)) / logic_length if logic_length > 0 else 0.0
+        below = [j for c in chains for j in c]
+        reach = _REACH_MARGIN * scale * float(np.max(np.linalg.norm(rest[below] - rest[hand], axis=1)))
+        node = int(np.argmin(np.linalg.norm(geometric.positions - wrist, axis=1)))
+        radius = max(float(geometric.thickness[node]), geometric.voxel_length)
+        voxel_length = radius / HAND_VOXELS_PER_RADIUS
+        report["hand_voxel_length"] = voxel_length
+        if reach <= 0:
+            continue
+        tree = hand_tree(mesh, wrist, end, reach, voxel_length, radius, device=device)
+        placed = None if tree is None else _place_fingers(logic, rest, hand, chains, wrist, tree)
+        if placed is None:
+            report["hands_unseparated"] += 1
+            if tree is not None:
+                _carried_inside(positions, logic.parents, hand, below, SolidDistance(tree.geometric.solid))
+            continue
+        report["hands_fitted"] += 1
+        for joint, point in placed.items():
+            positions[joint] = point
+            fitted[joint] = True
+        _orient_hand(logic, rest, positions, rotations, hand, scale)
+    report["hand_seconds"] = time.perf_counter() - start
+    return report
+
+
+def _place_fingers(
+    logic: LogicSkeleton, rest: np.ndarray, hand: int, chains: list[list[int]], wrist: np.ndarray, tree: HandTree
+) -> dict[int, np.ndarray] | None:
+    """Joint -> position [mesh units] for every joint of ``chains``, or None where the fingers are not separated."""
+    if len(tree.tips) < len(chains):
+        return None
+    g = tree.geometric
+    hand_axis = g.positions[tree.tips].mean(axis=0) - wrist
+    hand_length = float(np.linalg.norm(hand_axis))
+    hand_axis /= max(hand_length, 1e-12)
+    branch = np.array([g.path_length(g.path(int(t), int(b))) for t, b in zip(tree.tips, tree.bases, strict=True)])
+    # Spurs of the palm (a knuckle's bump, the heel of the hand) are short; fingers are not.
+    keep = np.flatnonzero(branch >= _MIN_BRANCH * hand_length)
+    if len(keep) < len(chains):
+        return None
+    # More branches than fingers: the longest ones are the fingers.
+    keep = np.sort(keep[np.argsort(-branch[keep], kind="stable")[: len(chains)]])
+    tips = tree.tips[keep]
+    tip_points = g.positions[tips]
+    labels = [_finger_label(logic, c) for c in chains]
+    named = any(lab is not None for lab in labels)
+    thumb_chain = (labels.index(0) if 0 in labels else None) if named else _logic_thumb(rest, hand, chains)
+    order = list(range(len(tips)))
+    geo_thumb = None
+    if thumb_chain is not None:
+        # The thumb's tip reaches least far along the hand (its base is at the wrist, the others' at the knuckles).
+        geo_thumb = int(np.argmin((tip_points - wrist) @ hand_axis))
+        order.remove(geo_thumb)
+    # Across the palm from the thumb side: along the axis from the other tips' mean toward the thumb.
+    others = tip_points[order].mean(axis=0) if order else wrist
+    toward = (tip_points[geo_thumb] if geo_thumb is not None else tip_points[0]) - others
+    toward -= (toward @ hand_axis) * hand_axis
+    order.sort(key=lambda i: -float(tip_points[i] @ toward))
+    rest_others = [i for i in range(len(chains)) if i != thumb_chain]
+    rest_order = _logic_order(logic, rest, hand, chains, rest_others, labels, thumb_chain)
+    assignment = {} if thumb_chain is None else {thumb_chain: geo_thumb}
+    assignment.update(dict(zip(rest_order, order, strict=True)))
+    out = {}
+    for c, b in assignment.items():
+        path = np.vstack([wrist[None], g.positions[g.path(tree.wrist_node, int(tips[b]))]])
+        chain = [hand, *chains[c]]
+        fractions = arc_lengths(rest[chain])
+        fractions = fractions / fractions[-1] if fractions[-1] > 0 else fractions
+        along = arc_lengths(path)
+        points = at_arc_length(path, along, fractions * along[-1])
+        out.update({j: p for j, p in zip(chains[c], points[1:], strict=True)})
+    return out
+
+
+def _logic_thumb(rest: np.ndarray, hand: int, chains: list[list[int]]) -> int | None:
+    """The unnamed chain whose rest direction (hand -> tip) turns farthest from the mean of the others."""
+    if len(chains) < 2:
+        return None
+    directions = np.array([rest[c[-1]] - rest[hand] for c in chains])
+    directions /= np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-12)
+    mean = directions.sum(axis=0)
+    angles = [np.arccos(np.clip(d @ (mean - d) / max(np.linalg.norm(mean - d), 1e-12), -1, 1)) for d in directions]
+    return int(np.argmax(angles))
+
+
+def _logic_order(logic, rest, hand, chains, indices, labels, thumb) -> list[int]:
+    """Chains ``indices`` ordered across the palm from the thumb side (by name where every one has one)."""
+    if all(labels[i] is not None for i in indices):
+        return sorted(indices, key=lambda i: labels[i])
+    tips = np.array([rest[chains[i][-1]] for i in indices])
+    mean = tips.mean(axis=0)
+    toward = (rest[chains[thumb][0]] if thumb is not None else tips[0]) - mean
+    return [indices[k] for k in np.argsort(-(tips @ toward), kind="stable")]
+
+
+def _carried_inside(positions, parents, hand, joints, solid: SolidDistance) -> None:
+    """Move each carried finger joint outside the hand's solid toward its parent into it (parents first)."""
+    for joint in sorted(joints):
+        parent = int(parents[joint])
+        if not solid.inside(positions[joint][None])[0]:
+            moved = pull_inside(positions[joint], positions[parent], solid)
+            shift = moved - positions[joint]
+            positions[joint] = moved
+            for k in joints:  # descendants follow
+                if k > joint and _below(parents, k, joint):
+                    positions[k] += shift
+
+
+def _below(parents: np.ndarray, joint: int, ancestor: int) -> bool:
+    while joint >= 0:
+        if joint == ancestor:
+            return True
+        joint = int(parents[joint])
+    return False
+
+
+def _orient_hand(logic, rest, positions, rotations, hand: int, scale: float) -> None:
+    """Rotations of the hand joint and its descendants from the fitted positions (in place).
+
+    A joint with several children takes the least-squares rotation of its rest child directions onto the
+    fitted ones, one with a child its parent's plus the shortest arc, a leaf its parent's.
+    """
+    parents = logic.parents
+    for j in range(hand, logic.joint_count):
+        if j != hand and not _below(parents, j, hand):
+            continue
+        kids = logic.children(j)
+        inherited = rotations[parents[j]] if parents[j] >= 0 else rotations[j]
+        if len(kids) == 0:
+            rotations[j] = inherited
+        elif len(kids) == 1:
+            carried = inherited @ (rest[kids[0]] - rest[j])
+            rotations[j] = align_directions(positions[kids[0]] - positions[j], carried) @ inherited
+        else:
+            rotations[j] = align_directions(positions[kids] - positions[j], rest[kids] - rest[j])
