@@ -47,6 +47,8 @@ CHARACTERS = ("makehuman", "superhero", "ual2-mannequin-f", "m2m-mannequin-male"
 FOREIGN = {"cmu": ("bvh/cmu/01_01.bvh", "Y"), "walk1": ("bvh/makehuman/walk1.bvh", "Z"),
            "tpose": ("bvh/makehuman/tpose.bvh", "Z")}  # fmt: skip
 """Foreign skeletons: label -> (BVH under the data folder, its up axis)."""
+FINE_JUDGE = 0.0025
+"""Voxel size (share of the mesh's extent) of the grid judging "outside the mesh": a finger is 3-4 voxels thick."""
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 _UE_FINGER = re.compile(r"^(thumb|index|middle|ring|pinky)_0\d(_leaf)?_[lr]$")
 _MH_FINGER = re.compile(r"^finger([1-5])-[1-3]\.[LR](_end)?$")
@@ -197,6 +199,7 @@ def evaluate(cases, *, data_dir: str | None = None, variants: Sequence[bool] = (
     from groundtruth.judging import end_body_parts, outside_solid, true_end_nodes
     from rigwarp.fit import fit
     from rigwarp.skeleton_io import load_skeleton
+    from rigwarp.voxelize import voxelize_mesh
 
     data = Path(data_dir) if data_dir else default_data_dir()
     foreign = {k: load_skeleton(data / rel, up_axis=up) for k, (rel, up) in FOREIGN.items()}
@@ -204,6 +207,9 @@ def evaluate(cases, *, data_dir: str | None = None, variants: Sequence[bool] = (
     rows = []
     for item in cases:
         case, geometric = item.posed, item.posed.geometric
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            fine = voxelize_mesh(case.mesh, voxel_size=FINE_JUDGE, device="cpu")
         oracle = true_end_nodes(end_body_parts(case.character, case.mesh, geometric), geometric, case.extremities)
         logic, limb_joints, truth = _own(item, data_dir, memo)
         skeletons = {"own": (logic, limb_joints, truth), **{k: (v, None, None) for k, v in foreign.items()}}
@@ -223,7 +229,9 @@ def evaluate(cases, *, data_dir: str | None = None, variants: Sequence[bool] = (
                 row["mittens"] = int(rig.diagnostics.get("hands_unseparated", 0))
                 outside = outside_solid(geometric.solid, rig.positions)
                 row["outside"] = int(outside.sum())
-                row["outside_names"] = [lg.joint_names[j] for j in np.flatnonzero(outside)]
+                off_mesh = outside_solid(fine, rig.positions)
+                row["outside_mesh"] = int(off_mesh.sum())
+                row["outside_names"] = [lg.joint_names[j] for j in np.flatnonzero(off_mesh)]
                 if tr is not None:
                     row.update(_finger_scores(lg.joint_names, rig.positions, tr(case), case.height))
                 rows.append(row)
@@ -270,12 +278,13 @@ def summarize(rows: list[dict], *, cache: str | None = None) -> str:
             f"{np.max(errors):.2f}" if errors else "-",
             f"{sum(r.get('thumbs_right', 0) for r in members)}/{thumbs}" if thumbs else "-",
             sum(r.get("outside", 0) for r in members),
+            sum(r.get("outside_mesh", 0) for r in members),
             sum(r.get("mittens", 0) for r in members),
             sum("error" in r for r in members),
         ]
 
     header = ["character", "hand fit", "cases", "finger mean %", "finger p95 %", "finger max %", "thumbs right",
-              "joints outside", "hands unseparated", "failed"]  # fmt: skip
+              "outside solid", "outside mesh", "hands unseparated", "failed"]  # fmt: skip
     own = [r for r in rows if r["skeleton"] == "own"]
     table = []
     for character in dict.fromkeys(r["character"] for r in own):
@@ -288,7 +297,7 @@ def summarize(rows: list[dict], *, cache: str | None = None) -> str:
         if members:
             table.append(["**all**", "on" if hands else "off (carried)", len(members), *stats(members)])
     foreign_table = []
-    for skeleton in dict.fromkeys(r["skeleton"] for r in rows if r["skeleton"] != "own"):
+    for skeleton in dict.fromkeys(r["skeleton"] for r in rows):
         for hands in (False, True):
             members = [r for r in rows if r["skeleton"] == skeleton and r["hands"] == hands]
             if not members:
@@ -299,7 +308,8 @@ def summarize(rows: list[dict], *, cache: str | None = None) -> str:
                     names[n] = names.get(n, 0) + 1
             worst = ", ".join(f"{n} ({c})" for n, c in sorted(names.items(), key=lambda kv: -kv[1])[:6])
             foreign_table.append([skeleton, "on" if hands else "off (carried)", len(members),
-                                  sum(r.get("outside", 0) for r in members), sum("error" in r for r in members),
+                                  sum(r.get("outside", 0) for r in members),
+                                  sum(r.get("outside_mesh", 0) for r in members), sum("error" in r for r in members),
                                   worst or "-"])  # fmt: skip
     hand_ms = [1000 * r["hand_seconds"] / 2 for r in rows if r.get("hands") and "hand_seconds" in r]
     fit_off = [1000 * r["fit_seconds"] for r in rows if not r.get("hands") and "fit_seconds" in r]
@@ -312,16 +322,19 @@ def summarize(rows: list[dict], *, cache: str | None = None) -> str:
         "",
         f"Cases: {', '.join(dict.fromkeys(r['character'] for r in own))}, each in {poses}. Limbs by ORACLE end ids "
         "(the true end node of each limb by id, which no user knows), placement `refined`, extraction at the default "
-        "0.65 %. Own skeleton (MakeHuman: its 163-bone `default.mhskel`). Finger joints: knuckles and tips of every "
-        "thumb/index/middle/ring/pinky chain, in % of the standing height. Joints outside: more than one voxel "
-        "from the solid (`groundtruth.judging.outside_solid`), joints of every kind. \"hands unseparated\": hands "
+        "0.65 %. "
+        "Joints outside: \"solid\" more than one voxel from the body's solid (`groundtruth.judging.outside_solid`, the "
+        "broad benchmark's judge), \"mesh\" the same on the posed mesh voxelized at 0.25 % (a finger is 3-4 voxels "
+        "thick there, so a finger joint inside the finger counts as inside). Own skeleton (MakeHuman: its 163-bone `default.mhskel`). Finger joints: knuckles and tips of every "
+        "thumb/index/middle/ring/pinky chain, in % of the standing height. \"hands unseparated\": hands "
         "whose fingers could not be told apart, placed along the hand's axis (flagged in `rig.diagnostics`).",
         "",
         markdown_table(header, table),
         "",
-        "Foreign skeletons on the same cases (joints outside, and the joints most often outside):",
+        "Joints outside, every skeleton on the same cases, and the joints most often outside the mesh:",
         "",
-        markdown_table(["skeleton", "hand fit", "cases", "joints outside", "failed", "most often outside"],
+        markdown_table(["skeleton", "hand fit", "cases", "outside solid", "outside mesh", "failed",
+                        "most often outside the mesh"],
                        foreign_table),  # fmt: skip
         "",
     ]

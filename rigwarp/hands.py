@@ -45,7 +45,18 @@ from .polyline import arc_lengths, at_arc_length
 from .transforms import align_directions
 from .types import GeometricSkeleton, LogicSkeleton, Mesh, VoxelGrid
 
-__all__ = ["FINGER_NAMES", "HAND_VOXELS_PER_RADIUS", "HandTree", "finger_chains", "fit_hands", "hand_tree"]
+__all__ = [
+    "FINGER_NAMES",
+    "HAND_VOXELS_PER_RADIUS",
+    "LIMB_END_VOXEL_SHARE",
+    "HandTree",
+    "box_solid",
+    "finger_chains",
+    "fit_hands",
+    "hand_tree",
+    "move_limb_ends_inside",
+    "place_fingers",
+]
 
 FINGER_NAMES = ("thumb", "index", "middle", "ring", "pinky")
 """Finger labels, thumb first, then across the palm."""
@@ -54,6 +65,7 @@ HAND_VOXELS_PER_RADIUS = 8.0
 2-3 voxels of radius, and the gaps between fingers in a rest pose at least one voxel."""
 _FINGER_WORDS = {"thumb": 0, "index": 1, "pointer": 1, "middle": 2, "ring": 3, "pinky": 4, "little": 4}
 _MIN_BRANCH = 0.15  # shorter branches (in hand lengths, wrist -> mean tip) are spurs: a finger is about 0.4
+_MAX_BRANCHES = 7  # five fingers and two spurs; more long branches: the hand touches something, not trusted
 _REACH_MARGIN = 1.25  # the hand's box reaches this much beyond the logic hand's (scaled) reach
 
 
@@ -113,10 +125,8 @@ def hand_tree(
     Returns:
         The hand's tree, or None where the hand has no voxels at this size.
     """
-    import warp as wp
     from scipy import ndimage
 
-    from . import voxelize as _voxelize
     from .thin import thin_voxels
     from .tree import build_skeleton_tree
 
@@ -130,18 +140,8 @@ def hand_tree(
         return None
     lo = vertices[near].min(axis=0) - 2.0 * voxel_length
     hi = vertices[near].max(axis=0) + 2.0 * voxel_length
-    shape = tuple(int(n) for n in np.ceil((hi - lo) / voxel_length))
-    # Only triangles over the box's (x, y) columns can cross them (the fill runs along +z).
-    corners = vertices[faces]
-    low, high = corners.min(axis=1), corners.max(axis=1)
-    over = np.all((high[:, :2] >= lo[:2]) & (low[:, :2] <= hi[:2]), axis=1)
-    box_faces = faces[over]
-    device = wp.get_device(device)
-    wp_vertices = wp.array(vertices, dtype=wp.vec3d, device=device)
-    wp_faces = wp.array(box_faces.astype(np.int32), dtype=wp.vec3i, device=device)
-    occupancy = _voxelize._fill(
-        vertices, box_faces, wp_vertices, wp_faces, shape, lo, voxel_length, _voxelize.InsideTest.CROSSINGS, device
-    ).numpy()
+    occupancy = box_solid(mesh, lo, hi, voxel_length, device=device).occupancy
+    shape = occupancy.shape
     centres = lo + (np.indices(shape).reshape(3, -1).T + 0.5) * voxel_length
     cut = ((centres - wrist) @ axis < -behind) | (np.linalg.norm(centres - wrist, axis=1) > reach)
     occupancy.reshape(-1)[cut] = 0
@@ -170,6 +170,80 @@ def hand_tree(
         others = set().union(*(p for k, p in enumerate(paths) if k != i)) if len(tips) > 1 else {wrist_node}
         bases.append(int(next(n for n in path if n in others)))
     return HandTree(geometric, wrist_node, tips, np.array(bases, dtype=np.int64))
+
+
+def box_solid(mesh: Mesh, lo: np.ndarray, hi: np.ndarray, voxel_length: float, *, device=None) -> VoxelGrid:
+    """Voxelize the part of ``mesh`` in the box ``lo`` .. ``hi`` (3,) [mesh units] at ``voxel_length``.
+
+    The body's crossing fill (:mod:`rigwarp.voxelize`) run on the box's columns only: a column's
+    crossings below the box count at its first voxel, so the parity is the whole mesh's. The mesh must
+    be closed and wound counter-clockwise outward (as :func:`rigwarp.voxelize.voxelize_mesh` leaves it).
+
+    Returns:
+        The box's grid, occupancy (nx, ny, nz) uint8, origin ``lo``.
+    """
+    import warp as wp
+
+    from . import voxelize as _voxelize
+
+    shape = tuple(max(int(n), 1) for n in np.ceil((hi - lo) / voxel_length))
+    vertices, faces = mesh.vertices, mesh.faces
+    corners_low = np.minimum(np.minimum(vertices[faces[:, 0], :2], vertices[faces[:, 1], :2]), vertices[faces[:, 2], :2])
+    corners_high = np.maximum(np.maximum(vertices[faces[:, 0], :2], vertices[faces[:, 1], :2]), vertices[faces[:, 2], :2])
+    # Only triangles over the box's (x, y) columns can cross them (the fill runs along +z).
+    box_faces = faces[np.all((corners_high >= lo[:2]) & (corners_low <= hi[:2]), axis=1)]
+    device = wp.get_device(device)
+    used, local_faces = np.unique(box_faces, return_inverse=True)
+    local_faces = local_faces.reshape(-1, 3)
+    local_vertices = vertices[used]
+    wp_vertices = wp.array(local_vertices, dtype=wp.vec3d, device=device)
+    wp_faces = wp.array(local_faces.astype(np.int32), dtype=wp.vec3i, device=device)
+    occupancy = _voxelize._fill(
+        local_vertices, local_faces, wp_vertices, wp_faces, shape, lo, voxel_length,
+        _voxelize.InsideTest.CROSSINGS, device,
+    ).numpy()  # fmt: skip
+    return VoxelGrid(occupancy, np.asarray(lo, dtype=np.float64), float(voxel_length))
+
+
+LIMB_END_VOXEL_SHARE = 1.0 / 3.0
+"""Voxel edge of the local grids that keep the limb ends' joints inside, as a share of the body's voxel."""
+
+
+def move_limb_ends_inside(
+    logic: LogicSkeleton, positions: np.ndarray, tags: LimbJoints, mesh: Mesh, geometric: GeometricSkeleton,
+    *, device=None,
+) -> int:
+    """Move every joint below the head, hand and foot joints that lies outside the mesh into it (in place).
+
+    The body's solid (0.65 %) misses what is thinner than a voxel or two (fingers, toes, the nose and the
+    eyes' sockets), so each limb's joints below its limb joint are checked on a local grid at
+    :data:`LIMB_END_VOXEL_SHARE` of the body's voxel (:func:`box_solid`). Parents first, a joint follows
+    its parent's move; then one outside moves along the line to its parent to the first point inside
+    (:func:`rigwarp.placement.pull_inside`), so each bone keeps its direction and the orientations stay.
+
+    Returns:
+        The number of joints moved (not counting those only following their parent).
+    """
+    moved = 0
+    voxel_length = LIMB_END_VOXEL_SHARE * geometric.voxel_length
+    for tag, top in tags.joints.items():
+        joints = [j for j in range(top + 1, logic.joint_count) if _below(logic.parents, j, top)]
+        if not joints or np.isnan(positions[[top, *joints]]).any():
+            continue
+        points = positions[[top, *joints]]
+        lo, hi = points.min(axis=0) - 3 * voxel_length, points.max(axis=0) + 3 * voxel_length
+        solid = SolidDistance(box_solid(mesh, lo, hi, voxel_length, device=device))
+        if solid.empty:
+            continue
+        shift = {top: np.zeros(3)}
+        for j in joints:
+            start = positions[j].copy()
+            positions[j] += shift[int(logic.parents[j])]
+            if not solid.inside(positions[j][None])[0]:
+                positions[j] = pull_inside(positions[j], positions[int(logic.parents[j])], solid)
+                moved += 1
+            shift[j] = positions[j] - start
+    return moved
 
 
 def fit_hands(
@@ -201,6 +275,7 @@ def fit_hands(
         ``hand_seconds`` [s] (both hands) and ``hand_voxel_length`` [mesh units] (the last hand's).
     """
     start = time.perf_counter()
+    mesh = _outward(mesh)
     report = {"hands_fitted": 0, "hands_unseparated": 0, "hand_voxel_length": float("nan")}
     rest = logic.world_rest_transforms()[:, :3, 3]
     for tag in ("left_hand", "right_hand"):
@@ -215,13 +290,17 @@ def fit_hands(
         below = [j for c in chains for j in c]
         reach = _REACH_MARGIN * scale * float(np.max(np.linalg.norm(rest[below] - rest[hand], axis=1)))
         node = int(np.argmin(np.linalg.norm(geometric.positions - wrist, axis=1)))
-        radius = max(float(geometric.thickness[node]), geometric.voxel_length)
-        voxel_length = radius / HAND_VOXELS_PER_RADIUS
+        # Kept within a fifth and half of the body's voxel: a wrist fitted onto the fingers or into
+        # the torso reads a radius far off the wrist's.
+        voxel_length = float(
+            np.clip(geometric.thickness[node] / HAND_VOXELS_PER_RADIUS, 0.2 * geometric.voxel_length,
+                    0.5 * geometric.voxel_length)
+        )
         report["hand_voxel_length"] = voxel_length
         if reach <= 0:
             continue
-        tree = hand_tree(mesh, wrist, end, reach, voxel_length, radius, device=device)
-        placed = None if tree is None else _place_fingers(logic, rest, hand, chains, wrist, tree)
+        tree = hand_tree(mesh, wrist, end, reach, voxel_length, float(geometric.thickness[node]), device=device)
+        placed = None if tree is None else place_fingers(logic, rest, hand, chains, wrist, tree, positions)
         if placed is None:
             report["hands_unseparated"] += 1
             if tree is not None:
@@ -233,26 +312,58 @@ def fit_hands(
             fitted[joint] = True
         _orient_hand(logic, rest, positions, rotations, hand, scale)
     report["hand_seconds"] = time.perf_counter() - start
+    report["limb_end_joints_moved_inside"] = move_limb_ends_inside(logic, positions, tags, mesh, geometric, device=device)
     return report
 
 
-def _place_fingers(
-    logic: LogicSkeleton, rest: np.ndarray, hand: int, chains: list[list[int]], wrist: np.ndarray, tree: HandTree
+def _outward(mesh: Mesh) -> Mesh:
+    """``mesh``, or a copy wound the other way where its signed volume is negative (the fill needs outward faces)."""
+    corners = mesh.vertices[mesh.faces] - mesh.vertices.mean(axis=0)
+    volume = float(np.einsum("fi,fi->f", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])).sum())
+    if volume >= 0:
+        return mesh
+    return Mesh(mesh.vertices, mesh.faces[:, [0, 2, 1]], name=mesh.name, up_axis=mesh.up_axis,
+                meters_per_unit=mesh.meters_per_unit)
+
+
+def place_fingers(
+    logic: LogicSkeleton,
+    rest: np.ndarray,
+    hand: int,
+    chains: list[list[int]],
+    wrist: np.ndarray,
+    tree: HandTree,
+    current: np.ndarray | None = None,
 ) -> dict[int, np.ndarray] | None:
-    """Joint -> position [mesh units] for every joint of ``chains``, or None where the fingers are not separated."""
+    """Label the hand tree's branches with the logic fingers and place each finger's joints on its branch.
+
+    Args:
+        logic: The logic skeleton.
+        rest [file units]: World rest positions of its joints, shape (J, 3).
+        hand: The hand joint.
+        chains: Its finger chains (:func:`finger_chains`).
+        wrist [mesh units]: The fitted hand joint, shape (3,).
+        tree: The hand's tree (:func:`hand_tree`).
+        current [mesh units]: Every joint's position so far (J, 3), which picks the branches of unnamed
+            chains where the skeleton has fewer fingers than the mesh; None uses ``rest`` moved to the wrist.
+
+    Returns:
+        Joint -> position [mesh units] (3,) for every joint of ``chains``, or None where the tree has
+        fewer finger branches than ``chains`` has fingers (or far more: a hand touching the body).
+    """
     if len(tree.tips) < len(chains):
         return None
     g = tree.geometric
+    if current is None:
+        current = rest - rest[hand] + wrist
     hand_axis = g.positions[tree.tips].mean(axis=0) - wrist
     hand_length = float(np.linalg.norm(hand_axis))
     hand_axis /= max(hand_length, 1e-12)
     branch = np.array([g.path_length(g.path(int(t), int(b))) for t, b in zip(tree.tips, tree.bases, strict=True)])
     # Spurs of the palm (a knuckle's bump, the heel of the hand) are short; fingers are not.
     keep = np.flatnonzero(branch >= _MIN_BRANCH * hand_length)
-    if len(keep) < len(chains):
-        return None
-    # More branches than fingers: the longest ones are the fingers.
-    keep = np.sort(keep[np.argsort(-branch[keep], kind="stable")[: len(chains)]])
+    if not len(chains) <= len(keep) <= _MAX_BRANCHES:
+        return None  # fused fingers, or a hand in contact with the body (its tree then branches everywhere)
     tips = tree.tips[keep]
     tip_points = g.positions[tips]
     labels = [_finger_label(logic, c) for c in chains]
@@ -272,7 +383,19 @@ def _place_fingers(
     rest_others = [i for i in range(len(chains)) if i != thumb_chain]
     rest_order = _logic_order(logic, rest, hand, chains, rest_others, labels, thumb_chain)
     assignment = {} if thumb_chain is None else {thumb_chain: geo_thumb}
-    assignment.update(dict(zip(rest_order, order, strict=True)))
+    if len(order) == len(rest_order):
+        assignment.update(dict(zip(rest_order, order, strict=True)))
+    elif len(order) == 4 and all(labels[c] is not None and labels[c] > 0 for c in rest_order):
+        # Four fingers on the mesh and fewer named in the skeleton: each to its own place across the palm.
+        assignment.update({c: order[labels[c] - 1] for c in rest_order})
+    else:
+        # Fewer fingers in the skeleton, unnamed (CMU's one "fingers" chain): the branch nearest where
+        # the fit (the arm's curve, or carrying) put the chain's tip, each branch once.
+        free = list(order)
+        for c in rest_order:
+            best = min(free, key=lambda i: float(np.linalg.norm(tip_points[i] - current[chains[c][-1]])))
+            assignment[c] = best
+            free.remove(best)
     out = {}
     for c, b in assignment.items():
         path = np.vstack([wrist[None], g.positions[g.path(tree.wrist_node, int(tips[b]))]])
@@ -302,7 +425,9 @@ def _logic_order(logic, rest, hand, chains, indices, labels, thumb) -> list[int]
         return sorted(indices, key=lambda i: labels[i])
     tips = np.array([rest[chains[i][-1]] for i in indices])
     mean = tips.mean(axis=0)
-    toward = (rest[chains[thumb][0]] if thumb is not None else tips[0]) - mean
+    axis = (mean - rest[hand]) / max(float(np.linalg.norm(mean - rest[hand])), 1e-12)
+    toward = (rest[chains[thumb][-1]] if thumb is not None else tips[0]) - mean
+    toward -= (toward @ axis) * axis  # across the palm only
     return [indices[k] for k in np.argsort(-(tips @ toward), kind="stable")]
 
 

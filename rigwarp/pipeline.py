@@ -238,6 +238,7 @@ def _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid
         limbs=labelled.limb_nodes,
         limb_joints=limb_joints,
         joint_placement=joint_placement,
+        mesh=mesh,
     )
     return labelled, fitted
 
