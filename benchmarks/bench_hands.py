@@ -248,7 +248,9 @@ def _finger_scores(names, fitted: np.ndarray, true: np.ndarray, height: float) -
         thumbs += 1
         fitted_thumb = fitted[chains[side, "thumb"]]
         score = {
-            f: float(np.mean(np.linalg.norm(fitted_thumb - true[_resampled(chains[side, f], len(fitted_thumb))], axis=1)))
+            f: float(
+                np.mean(np.linalg.norm(fitted_thumb - true[_resampled(chains[side, f], len(fitted_thumb))], axis=1))
+            )
             for f in FINGERS
             if (side, f) in chains
         }
@@ -323,19 +325,21 @@ def summarize(rows: list[dict], *, cache: str | None = None) -> str:
         f"Cases: {', '.join(dict.fromkeys(r['character'] for r in own))}, each in {poses}. Limbs by ORACLE end ids "
         "(the true end node of each limb by id, which no user knows), placement `refined`, extraction at the default "
         "0.65 %. "
-        "Joints outside: \"solid\" more than one voxel from the body's solid (`groundtruth.judging.outside_solid`, the "
-        "broad benchmark's judge), \"mesh\" the same on the posed mesh voxelized at 0.25 % (a finger is 3-4 voxels "
-        "thick there, so a finger joint inside the finger counts as inside). Own skeleton (MakeHuman: its 163-bone `default.mhskel`). Finger joints: knuckles and tips of every "
-        "thumb/index/middle/ring/pinky chain, in % of the standing height. \"hands unseparated\": hands "
+        'Joints outside: "solid" more than one voxel from the body\'s solid (`groundtruth.judging.outside_solid`, the '
+        'broad benchmark\'s judge), "mesh" the same on the posed mesh voxelized at 0.25 % (a finger is 3-4 voxels '
+        "thick there, so a finger joint inside the finger counts as inside). Own skeleton (MakeHuman: its 163-bone "
+        "`default.mhskel`). Finger joints: knuckles and tips of every "
+        'thumb/index/middle/ring/pinky chain, in % of the standing height. "hands unseparated": hands '
         "whose fingers could not be told apart, placed along the hand's axis (flagged in `rig.diagnostics`).",
         "",
         markdown_table(header, table),
         "",
         "Joints outside, every skeleton on the same cases, and the joints most often outside the mesh:",
         "",
-        markdown_table(["skeleton", "hand fit", "cases", "outside solid", "outside mesh", "failed",
-                        "most often outside the mesh"],
-                       foreign_table),  # fmt: skip
+        markdown_table(
+            ["skeleton", "hand fit", "cases", "outside solid", "outside mesh", "failed", "most often outside the mesh"],
+            foreign_table,
+        ),
         "",
     ]
     if hand_ms:

@@ -150,11 +150,16 @@ def fit(
             each inner joint of a limb to the geometric evidence of a joint near it (see the module
             docstring and :mod:`rigwarp.placement`). Under every placement, joints are kept within
             one voxel of the solid (module docstring, step 4), unless the solid is empty.
+        mesh: The mesh ``geometric`` was extracted from [mesh units]; with ``hands``, the fingers are
+            refitted on finer local grids and the joints below the head, hands and feet kept inside
+            the mesh (:func:`rigwarp.hands.fit_hands`). None: fingers carried with the hand.
+        hands: Refit the hands where ``mesh`` is given (see :mod:`rigwarp.hands`).
 
     Returns:
         The rig in mesh units, joints in the logic skeleton's order. ``rig.diagnostics`` holds
         ``chain_joints_moved_inside``, ``carried_joints_moved_inside`` and their sum
-        ``joints_moved_inside``: joints placed farther than one voxel from the solid and moved in.
+        ``joints_moved_inside``: joints placed farther than one voxel from the solid and moved in; with
+        the hand fit, :func:`rigwarp.hands.fit_hands`' entries too.
 
     Raises:
         InputError: For bad limb picks or limb joint names.
@@ -195,7 +200,9 @@ def fit(
     chain_moved = _move_chain_joints_inside(positions, placed_by, curves, solid)
 
     rotations = _orient(logic, rest_world, positions, chain_scale, tags.hips, global_scale)
-    hand_report = fit_hands(logic, positions, rotations, fitted, tags, mesh, geometric) if hands and mesh is not None else {}
+    hand_report = {}
+    if mesh is not None and hands:  # fingers at a finer voxel size, limb ends inside the mesh (rigwarp.hands)
+        hand_report = fit_hands(logic, positions, rotations, fitted, tags, mesh, geometric)
     carried_moved = _move_carried_joints_inside(positions, logic.parents, fitted, tags.hips, solid)
     bind = compose(rotations @ rest_world[:, :3, :3], positions)
     return Rig(

@@ -65,7 +65,10 @@ HAND_VOXELS_PER_RADIUS = 8.0
 2-3 voxels of radius, and the gaps between fingers in a rest pose at least one voxel."""
 _FINGER_WORDS = {"thumb": 0, "index": 1, "pointer": 1, "middle": 2, "ring": 3, "pinky": 4, "little": 4}
 _MIN_BRANCH = 0.15  # shorter branches (in hand lengths, wrist -> mean tip) are spurs: a finger is about 0.4
-_MAX_BRANCHES = 7  # five fingers and two spurs; more long branches: the hand touches something, not trusted
+_HUMAN_FINGERS = 5
+# Five fingers and up to five long spurs of the palm (the UAL2 mannequin's raised hands have 10 branch
+# tips of which 8-10 long); more: the hand touches something and its tree is not trusted.
+_MAX_BRANCHES = 10
 _REACH_MARGIN = 1.25  # the hand's box reaches this much beyond the logic hand's (scaled) reach
 
 
@@ -100,7 +103,7 @@ def finger_chains(logic: LogicSkeleton, hand: int) -> list[list[int]]:
 def _finger_label(logic: LogicSkeleton, chain: list[int]) -> int | None:
     """Index in :data:`FINGER_NAMES` from the chain's joint names, or None where none names a finger."""
     for j in chain:
-        side, words = normalize_joint_name(logic.joint_names[j])
+        _, words = normalize_joint_name(logic.joint_names[j])
         for w in words:
             if w in _FINGER_WORDS:
                 return _FINGER_WORDS[w]
@@ -132,7 +135,7 @@ def hand_tree(
 
     axis = end - wrist
     axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
-    vertices, faces = mesh.vertices, mesh.faces
+    vertices = mesh.vertices
     # The plane lies one wrist radius behind the fitted wrist: the fit may put the wrist a little
     # distal, and a plane through it would cut the thumb's base off the hand.
     near = (np.linalg.norm(vertices - wrist, axis=1) < reach) & ((vertices - wrist) @ axis > -behind)
@@ -159,8 +162,10 @@ def hand_tree(
     # The wrist node is the tree's node nearest the wrist: the forearm's stub behind it may have
     # been pruned, and then the end nearest the wrist is the thumb's tip.
     wrist_node = int(np.argmin(np.linalg.norm(geometric.positions - wrist, axis=1)))
-    tips = np.array([e for e in geometric.end_nodes if e != wrist_node and (geometric.positions[e] - wrist) @ axis > 0],
-                    dtype=np.int64)
+    tips = np.array(
+        [e for e in geometric.end_nodes if e != wrist_node and (geometric.positions[e] - wrist) @ axis > 0],
+        dtype=np.int64,
+    )
     if len(tips) == 0:
         return None
     paths = [set(geometric.path(int(t), wrist_node).tolist()) for t in tips]
@@ -188,8 +193,12 @@ def box_solid(mesh: Mesh, lo: np.ndarray, hi: np.ndarray, voxel_length: float, *
 
     shape = tuple(max(int(n), 1) for n in np.ceil((hi - lo) / voxel_length))
     vertices, faces = mesh.vertices, mesh.faces
-    corners_low = np.minimum(np.minimum(vertices[faces[:, 0], :2], vertices[faces[:, 1], :2]), vertices[faces[:, 2], :2])
-    corners_high = np.maximum(np.maximum(vertices[faces[:, 0], :2], vertices[faces[:, 1], :2]), vertices[faces[:, 2], :2])
+    corners_low = np.minimum(
+        np.minimum(vertices[faces[:, 0], :2], vertices[faces[:, 1], :2]), vertices[faces[:, 2], :2]
+    )
+    corners_high = np.maximum(
+        np.maximum(vertices[faces[:, 0], :2], vertices[faces[:, 1], :2]), vertices[faces[:, 2], :2]
+    )
     # Only triangles over the box's (x, y) columns can cross them (the fill runs along +z).
     box_faces = faces[np.all((corners_high >= lo[:2]) & (corners_low <= hi[:2]), axis=1)]
     device = wp.get_device(device)
@@ -210,8 +219,13 @@ LIMB_END_VOXEL_SHARE = 1.0 / 3.0
 
 
 def move_limb_ends_inside(
-    logic: LogicSkeleton, positions: np.ndarray, tags: LimbJoints, mesh: Mesh, geometric: GeometricSkeleton,
-    *, device=None,
+    logic: LogicSkeleton,
+    positions: np.ndarray,
+    tags: LimbJoints,
+    mesh: Mesh,
+    geometric: GeometricSkeleton,
+    *,
+    device=None,
 ) -> int:
     """Move every joint below the head, hand and foot joints that lies outside the mesh into it (in place).
 
@@ -226,7 +240,7 @@ def move_limb_ends_inside(
     """
     moved = 0
     voxel_length = LIMB_END_VOXEL_SHARE * geometric.voxel_length
-    for tag, top in tags.joints.items():
+    for top in tags.joints.values():
         joints = [j for j in range(top + 1, logic.joint_count) if _below(logic.parents, j, top)]
         if not joints or np.isnan(positions[[top, *joints]]).any():
             continue
@@ -293,8 +307,11 @@ def fit_hands(
         # Kept within a fifth and half of the body's voxel: a wrist fitted onto the fingers or into
         # the torso reads a radius far off the wrist's.
         voxel_length = float(
-            np.clip(geometric.thickness[node] / HAND_VOXELS_PER_RADIUS, 0.2 * geometric.voxel_length,
-                    0.5 * geometric.voxel_length)
+            np.clip(
+                geometric.thickness[node] / HAND_VOXELS_PER_RADIUS,
+                0.2 * geometric.voxel_length,
+                0.5 * geometric.voxel_length,
+            )
         )
         report["hand_voxel_length"] = voxel_length
         if reach <= 0:
@@ -312,7 +329,9 @@ def fit_hands(
             fitted[joint] = True
         _orient_hand(logic, rest, positions, rotations, hand, scale)
     report["hand_seconds"] = time.perf_counter() - start
-    report["limb_end_joints_moved_inside"] = move_limb_ends_inside(logic, positions, tags, mesh, geometric, device=device)
+    report["limb_end_joints_moved_inside"] = move_limb_ends_inside(
+        logic, positions, tags, mesh, geometric, device=device
+    )
     return report
 
 
@@ -322,8 +341,13 @@ def _outward(mesh: Mesh) -> Mesh:
     volume = float(np.einsum("fi,fi->f", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])).sum())
     if volume >= 0:
         return mesh
-    return Mesh(mesh.vertices, mesh.faces[:, [0, 2, 1]], name=mesh.name, up_axis=mesh.up_axis,
-                meters_per_unit=mesh.meters_per_unit)
+    return Mesh(
+        mesh.vertices,
+        mesh.faces[:, [0, 2, 1]],
+        name=mesh.name,
+        up_axis=mesh.up_axis,
+        meters_per_unit=mesh.meters_per_unit,
+    )
 
 
 def place_fingers(
@@ -364,6 +388,10 @@ def place_fingers(
     keep = np.flatnonzero(branch >= _MIN_BRANCH * hand_length)
     if not len(chains) <= len(keep) <= _MAX_BRANCHES:
         return None  # fused fingers, or a hand in contact with the body (its tree then branches everywhere)
+    # The fingers are the longest branches, five of a human hand (or as many as the skeleton has):
+    # a sixth long one is the heel of the hand or a knuckle, and would pass for the thumb.
+    count = max(len(chains), _HUMAN_FINGERS)
+    keep = np.sort(keep[np.argsort(-branch[keep], kind="stable")[:count]])
     tips = tree.tips[keep]
     tip_points = g.positions[tips]
     labels = [_finger_label(logic, c) for c in chains]

@@ -35,14 +35,20 @@ def _capsule(start, direction, length, radius):
 
 def _hand_mesh(fingers: dict | None = None, *, mitten: bool = False) -> Mesh:
     """Palm box + forearm stub + one capsule per finger (or one slab for the four, ``mitten``), overlapping shells."""
-    parts = [trimesh.creation.box(extents=(9.0, 2.2, 8.6), transform=trimesh.transformations.translation_matrix((4.0, 0, 0)))]
+    parts = [
+        trimesh.creation.box(extents=(9.0, 2.2, 8.6), transform=trimesh.transformations.translation_matrix((4.0, 0, 0)))
+    ]
     parts.append(_capsule((-6.0, 0.0, 0.0), (1.0, 0.0, 0.0), 6.0, 1.8))
     for name, (base, direction, length, radius) in (fingers or _FINGERS).items():
         if mitten and name != "thumb":
             continue
         parts.append(_capsule(base, direction, length, radius))
     if mitten:
-        parts.append(trimesh.creation.box(extents=(7.0, 1.8, 8.4), transform=trimesh.transformations.translation_matrix((11.0, 0, 0))))
+        parts.append(
+            trimesh.creation.box(
+                extents=(7.0, 1.8, 8.4), transform=trimesh.transformations.translation_matrix((11.0, 0, 0))
+            )
+        )
     mesh = trimesh.util.concatenate(parts)
     return Mesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64), name="hand")
 
@@ -112,7 +118,8 @@ def test_box_solid_fills_a_sub_box_like_the_whole_mesh():
 def test_shared_character_fingers_inside_and_close(shared_data):
     """Fit the Superhero's own skeleton at rest: every finger joint inside the mesh, the thumbs right, errors small."""
     from benchmarks.bench_broad import _own_skeleton
-    from benchmarks.bench_hands import FINE_JUDGE, finger_chains as true_chains
+    from benchmarks.bench_hands import FINE_JUDGE
+    from benchmarks.bench_hands import finger_chains as true_chains
     from groundtruth.characters import load_quaternius
     from groundtruth.judging import end_body_parts, outside_solid, true_end_nodes
     from groundtruth.posing import generate_character_cases
