@@ -51,6 +51,7 @@ __all__ = [
     "LIMB_END_VOXEL_SHARE",
     "HandTree",
     "box_solid",
+    "face_columns",
     "finger_chains",
     "fit_hands",
     "hand_tree",
@@ -113,7 +114,15 @@ def _finger_label(logic: LogicSkeleton, chain: list[int]) -> int | None:
 
 
 def hand_tree(
-    mesh: Mesh, wrist: np.ndarray, end: np.ndarray, reach: float, voxel_length: float, behind: float, *, device=None
+    mesh: Mesh,
+    wrist: np.ndarray,
+    end: np.ndarray,
+    reach: float,
+    voxel_length: float,
+    behind: float,
+    *,
+    face_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    device=None,
 ) -> HandTree | None:
     """Voxelize, thin and walk the hand beyond ``wrist`` (3,) toward ``end`` (3,) [mesh units].
 
@@ -143,11 +152,13 @@ def hand_tree(
         return None
     lo = vertices[near].min(axis=0) - 2.0 * voxel_length
     hi = vertices[near].max(axis=0) + 2.0 * voxel_length
-    occupancy = box_solid(mesh, lo, hi, voxel_length, device=device).occupancy
+    occupancy = box_solid(mesh, lo, hi, voxel_length, face_bounds=face_bounds, device=device).occupancy
     shape = occupancy.shape
-    centres = lo + (np.indices(shape).reshape(3, -1).T + 0.5) * voxel_length
-    cut = ((centres - wrist) @ axis < -behind) | (np.linalg.norm(centres - wrist, axis=1) > reach)
-    occupancy.reshape(-1)[cut] = 0
+    # Voxel centres relative to the wrist, one array per axis, broadcast (no (N, 3) array of centres).
+    x, y, z = (lo[a] - wrist[a] + (np.arange(shape[a]) + 0.5) * voxel_length for a in range(3))
+    x, y, z = x[:, None, None], y[None, :, None], z[None, None, :]
+    cut = (x * axis[0] + y * axis[1] + z * axis[2] < -behind) | (x * x + y * y + z * z > reach * reach)
+    occupancy[cut] = 0
     labels, count = ndimage.label(occupancy, structure=np.ones((3, 3, 3)))
     if count == 0:
         return None
@@ -177,12 +188,27 @@ def hand_tree(
     return HandTree(geometric, wrist_node, tips, np.array(bases, dtype=np.int64))
 
 
-def box_solid(mesh: Mesh, lo: np.ndarray, hi: np.ndarray, voxel_length: float, *, device=None) -> VoxelGrid:
+def face_columns(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """Each triangle's (x, y) bounds [mesh units]: lows (F, 2) and highs (F, 2), for :func:`box_solid`."""
+    corners = mesh.vertices[mesh.faces][:, :, :2]
+    return corners.min(axis=1), corners.max(axis=1)
+
+
+def box_solid(
+    mesh: Mesh,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    voxel_length: float,
+    *,
+    face_bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    device=None,
+) -> VoxelGrid:
     """Voxelize the part of ``mesh`` in the box ``lo`` .. ``hi`` (3,) [mesh units] at ``voxel_length``.
 
     The body's crossing fill (:mod:`rigwarp.voxelize`) run on the box's columns only: a column's
     crossings below the box count at its first voxel, so the parity is the whole mesh's. The mesh must
     be closed and wound counter-clockwise outward (as :func:`rigwarp.voxelize.voxelize_mesh` leaves it).
+    ``face_bounds`` (:func:`face_columns`) saves recomputing them for several boxes of one mesh.
 
     Returns:
         The box's grid, occupancy (nx, ny, nz) uint8, origin ``lo``.
@@ -193,12 +219,7 @@ def box_solid(mesh: Mesh, lo: np.ndarray, hi: np.ndarray, voxel_length: float, *
 
     shape = tuple(max(int(n), 1) for n in np.ceil((hi - lo) / voxel_length))
     vertices, faces = mesh.vertices, mesh.faces
-    corners_low = np.minimum(
-        np.minimum(vertices[faces[:, 0], :2], vertices[faces[:, 1], :2]), vertices[faces[:, 2], :2]
-    )
-    corners_high = np.maximum(
-        np.maximum(vertices[faces[:, 0], :2], vertices[faces[:, 1], :2]), vertices[faces[:, 2], :2]
-    )
+    corners_low, corners_high = face_columns(mesh) if face_bounds is None else face_bounds
     # Only triangles over the box's (x, y) columns can cross them (the fill runs along +z).
     box_faces = faces[np.all((corners_high >= lo[:2]) & (corners_low <= hi[:2]), axis=1)]
     device = wp.get_device(device)
@@ -240,13 +261,14 @@ def move_limb_ends_inside(
     """
     moved = 0
     voxel_length = LIMB_END_VOXEL_SHARE * geometric.voxel_length
+    face_bounds = face_columns(mesh)
     for top in tags.joints.values():
         joints = [j for j in range(top + 1, logic.joint_count) if _below(logic.parents, j, top)]
         if not joints or np.isnan(positions[[top, *joints]]).any():
             continue
         points = positions[[top, *joints]]
         lo, hi = points.min(axis=0) - 3 * voxel_length, points.max(axis=0) + 3 * voxel_length
-        solid = SolidDistance(box_solid(mesh, lo, hi, voxel_length, device=device))
+        solid = SolidDistance(box_solid(mesh, lo, hi, voxel_length, face_bounds=face_bounds, device=device))
         if solid.empty:
             continue
         shift = {top: np.zeros(3)}
@@ -290,6 +312,7 @@ def fit_hands(
     """
     start = time.perf_counter()
     mesh = _outward(mesh)
+    face_bounds = face_columns(mesh)
     report = {"hands_fitted": 0, "hands_unseparated": 0, "hand_voxel_length": float("nan")}
     rest = logic.world_rest_transforms()[:, :3, 3]
     for tag in ("left_hand", "right_hand"):
@@ -316,7 +339,16 @@ def fit_hands(
         report["hand_voxel_length"] = voxel_length
         if reach <= 0:
             continue
-        tree = hand_tree(mesh, wrist, end, reach, voxel_length, float(geometric.thickness[node]), device=device)
+        tree = hand_tree(
+            mesh,
+            wrist,
+            end,
+            reach,
+            voxel_length,
+            float(geometric.thickness[node]),
+            face_bounds=face_bounds,
+            device=device,
+        )
         placed = None if tree is None else place_fingers(logic, rest, hand, chains, wrist, tree, positions)
         if placed is None:
             report["hands_unseparated"] += 1
