@@ -298,6 +298,13 @@ def summarize(rows: list[dict], *, cache: str | None = None) -> str:
         members = [r for r in own if r["hands"] == hands]
         if members:
             table.append(["**all**", "on" if hands else "off (carried)", len(members), *stats(members)])
+    for hands in (False, True):
+        # hands_on_hips: the hands rest on the hips, and the body's fit puts the wrist and the hand's end
+        # off the hand (7 % mean error carried or not); the other poses show what the hand fit does.
+        members = [r for r in own if r["hands"] == hands and r["pose"] != "hands_on_hips"]
+        if members:
+            label = "**all but hands_on_hips**"
+            table.append([label, "on" if hands else "off (carried)", len(members), *stats(members)])
     foreign_table = []
     for skeleton in dict.fromkeys(r["skeleton"] for r in rows):
         for hands in (False, True):
