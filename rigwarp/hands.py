@@ -5,31 +5,41 @@ The body's geometric skeleton is extracted at about 0.65 % of the height, coarse
 every other finger joint rigidly with the hand. :func:`fit_hands` then refits each hand:
 
 1. **Local grid.** The mesh vertices within reach of the fitted wrist (the logic hand's reach, scaled
-   to the fit, plus a quarter) and beyond the wrist's plane (normal: wrist -> hand end) bound a box,
-   voxelized at ``wrist radius / HAND_VOXELS_PER_RADIUS`` (about 0.17 % of the height on the benchmark's
-   adults) with the same crossing fill as the body (:mod:`rigwarp.voxelize`), only on the columns of
-   the box. The voxels behind the wrist plane are cleared and the 26-component holding the hand end
-   is kept (a hand resting on a thigh keeps only the hand).
+   to the fit, plus a quarter) and beyond a plane one wrist radius behind the wrist (normal: wrist ->
+   hand end) bound a box, voxelized at ``wrist radius / HAND_VOXELS_PER_RADIUS`` (0.13-0.19 % of the
+   height on the benchmark's characters; kept within a fifth and a half of the body's voxel) with the
+   body's crossing fill (:mod:`rigwarp.voxelize`) on the box's columns only (:func:`box_solid`). The
+   voxels behind the plane are cleared and the 26-component holding the hand end is kept.
 2. **Hand tree.** The component is thinned (:mod:`rigwarp.thin`) and walked into a tree
-   (:mod:`rigwarp.tree`); its end nodes but the one at the wrist are finger tips, each with a branch:
-   the tree path from the tip toward the wrist up to where it meets another tip's path.
+   (:mod:`rigwarp.tree`); its end nodes beyond the wrist are finger tips, each with a branch: the tree
+   path from the tip toward the node nearest the wrist, up to where it meets another tip's path.
+   Branches shorter than 0.15 hand lengths are spurs; the five longest (or as many as the skeleton has
+   fingers) are the fingers.
 3. **Labels.** The logic skeleton's finger chains (each child of the hand joint down to a leaf) get
    names where their joint names say (``thumb``, ``index``, ``middle``, ``ring``, ``pinky``/``little``;
    MakeHuman's ``finger1`` .. ``finger5``), else the thumb is the chain whose rest direction turns
-   farthest from the hand's main direction. On the mesh, the thumb is the branch that leaves the path
-   to the wrist nearest the wrist (the thumb's base is at the wrist, the others at the knuckles); the
-   other fingers are ordered across the palm, from the thumb side, by their tips' position along the
-   axis from the middle of the other tips toward the thumb's base.
+   farthest from the others'. On the mesh, the thumb is the finger whose tip reaches least far along
+   the hand (wrist -> mean tip; its base is at the wrist, the others' at the knuckles); the other
+   fingers are ordered across the palm from the thumb side, logic and mesh alike, by their tips'
+   position along the direction from the other tips' mean toward the thumb's tip, across the hand.
+   A skeleton with fewer fingers (CMU's one ``LFingers`` chain) takes the branch nearest its tip.
 4. **Placement.** Each labelled chain (hand joint -> its tip) is placed by normalized arc length on its
-   geometric path: the fitted wrist, then the tree path from the wrist end to the finger's tip.
-5. **Unseparated fingers.** Where the tree has fewer finger branches than the logic skeleton has
-   fingers (a mitten, a fist, fingers fused at this voxel size), the carried joints are kept (the
-   skeleton's proportions along the hand's axis) and each is moved into the hand's solid, toward the
-   wrist; the hand is counted in the report's ``hands_unseparated``.
+   geometric path: the fitted wrist, then the tree path from the wrist's node to the finger's tip.
+   The hand joint then takes the least-squares rotation of its rest child directions onto the fitted
+   ones, and each finger joint its parent's plus the shortest arc onto its fitted bone
+   (:func:`rigwarp.fit.fit`'s convention).
+5. **Unseparated fingers.** Where the tree has fewer long branches than the logic skeleton has fingers
+   (a mitten, a fist, fingers fused at this voxel size) or more than ten (a hand touching the body),
+   the carried joints are kept (the skeleton's proportions along the hand's axis) and each is moved
+   into the hand's solid toward its parent; the hand is counted in the report's ``hands_unseparated``.
+6. **Limb ends inside the mesh.** Every joint below the head, hand and foot joints (eyes, jaw, tongue,
+   toes, fingers) is checked on a local grid at a third of the body's voxel and, where outside, moved
+   toward its parent into the mesh (:func:`move_limb_ends_inside`): the body's solid misses what is
+   thinner than a voxel or two.
 
-Orientations follow :func:`rigwarp.fit.fit`'s convention: the hand joint takes the least-squares
-rotation of its rest child directions onto the fitted ones, and each finger joint its parent's, plus
-the shortest arc onto its fitted bone.
+The local grids use :mod:`rigwarp.voxelize`'s fill on a sub-box (its private ``_fill``: a public
+"voxelize a box" there would be the cleaner seam). Measured by ``benchmarks/bench_hands.py``
+(BENCHMARKS.md, section ``hands``).
 """
 
 from __future__ import annotations

@@ -141,7 +141,8 @@ def test_shared_character_fingers_inside_and_close(shared_data):
     assert rig.diagnostics["hands_fitted"] == 2
     assert not outside_solid(fine, rig.positions[fingers]).any()
     errors = np.linalg.norm(rig.positions[fingers] - case.joint_positions[fingers], axis=1) / case.height
-    # Measured 0.77 % mean / 1.6 % max here (bench_hands); carried rigidly they were 1.55 / 4.1 %.
+    # Measured 0.72 % mean / 1.7 % max here (bench_hands, superhero/rest); carried rigidly 1.55 / 4.1 %.
+    # Over the benchmark's poses but hands_on_hips the hand fit reaches 0.7 % mean: 1 % leaves room.
     assert errors.mean() < 0.01 and errors.max() < 0.025
     for side in ("left", "right"):
         thumb_tip = chains[side, "thumb"][-1]
