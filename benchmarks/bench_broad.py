@@ -369,8 +369,14 @@ def evaluate(
                                 fitted_parts = end_body_parts(character, case.mesh, fitted_geometric)
                             limbs = labelled.limb_nodes
                             row.voxel_length = float(fitted_geometric.voxel_length)
+                        # With the mesh, as rig does: the fingers are refitted on the hands' finer grids.
                         rig = fit(
-                            logic, fitted_geometric, limbs=limbs, limb_joints=limb_joints, joint_placement=placement
+                            logic,
+                            fitted_geometric,
+                            limbs=limbs,
+                            limb_joints=limb_joints,
+                            joint_placement=placement,
+                            mesh=case.mesh,
                         )
                     except (RigwarpError, NotImplementedError) as exc:
                         row.fit_seconds = time.perf_counter() - start
