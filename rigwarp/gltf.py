@@ -52,6 +52,7 @@ from .writing import (
     plain_metadata,
     replace_atomically,
     split_parts,
+    unique_rows,
     vertex_normals,
 )
 
@@ -205,7 +206,9 @@ def _influence_sets(indices: np.ndarray, weights: np.ndarray) -> tuple[np.ndarra
         repeat = indices[:, k] == indices[:, k - 1]
         run_start[:, k] = np.where(repeat, run_start[:, k - 1], k)
     merged = np.zeros_like(weights)
-    np.add.at(merged, (np.arange(vertex_count)[:, None].repeat(influence_count, axis=1), run_start), weights)
+    rows = np.arange(vertex_count)
+    for k in range(influence_count):  # no repeated (row, slot) within one column: plain indexed adds
+        merged[rows, run_start[:, k]] += weights[:, k]
     weights = merged
     weights = weights / weights.sum(axis=1, keepdims=True)
     order = np.argsort(-weights, axis=1, kind="stable")
@@ -395,9 +398,7 @@ def _split_corners(part, sets: list) -> tuple[np.ndarray, np.ndarray]:
     for _kind, _name, pv in sets:
         if pv.interpolation != "vertex":
             columns.append(np.asarray(pv.indices, np.int64)[part.corner_ids])
-    keys = np.stack(columns, axis=1)
-    unique, corner_vertex = np.unique(keys, axis=0, return_inverse=True)
-    return unique, corner_vertex.reshape(-1)
+    return unique_rows(np.stack(columns, axis=1))
 
 
 def _add_primvar_attributes(attributes, buffer, sets: list, unique: np.ndarray, rotation: np.ndarray) -> None:

@@ -45,6 +45,7 @@ from .writing import (
     replace_atomically,
     split_parts,
     texture_files,
+    unique_rows,
     vertex_normals,
 )
 
@@ -221,10 +222,9 @@ def _part_values(primvar: Primvar, part: PartGeometry) -> tuple[np.ndarray, np.n
     else:
         used, indices = np.unique(np.asarray(primvar.indices)[part.corner_ids], return_inverse=True)
         values, interpolation = np.asarray(primvar.values)[used], UsdGeom.Tokens.faceVarying
-    unique, inverse = (values, None) if len(values) == 0 else np.unique(values, axis=0, return_inverse=True)
+    unique, inverse = (values, None) if len(values) == 0 else unique_rows(values)
     if len(unique) == len(values):
         return values, None if indices is None else indices.astype(np.int32), interpolation
-    inverse = inverse.reshape(-1)
     indices = inverse if indices is None else inverse[indices.reshape(-1)]
     return unique, indices.astype(np.int32), interpolation
 
@@ -238,9 +238,12 @@ def _write_primvars(usd_mesh: UsdGeom.Mesh, mesh: Mesh, part: PartGeometry, norm
         primvar.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32)))
         if indices is not None:
             primvar.SetIndices(Vt.IntArray.FromNumpy(indices))
-    values, indices, interpolation = _part_values(normals, part)
-    if indices is not None:
-        values = values[indices]  # the normals attribute takes no indices: one per corner
+    # The normals attribute takes no indices: one value per vertex or per corner, not de-duplicated.
+    if normals.interpolation == "vertex":
+        values, interpolation = np.asarray(normals.values)[part.vertex_ids], UsdGeom.Tokens.vertex
+    else:
+        values = np.asarray(normals.values)[np.asarray(normals.indices)[part.corner_ids]]
+        interpolation = UsdGeom.Tokens.faceVarying
     usd_mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32)))
     usd_mesh.SetNormalsInterpolation(interpolation)
     for k, (name, colors) in enumerate(mesh.color_sets.items()):

@@ -36,6 +36,7 @@ __all__ = [
     "smooth_normals",
     "split_parts",
     "texture_files",
+    "unique_rows",
     "vertex_normals",
 ]
 
@@ -269,6 +270,8 @@ def split_parts(mesh: Mesh) -> list[PartGeometry]:
 def fan_triangles(counts: np.ndarray) -> np.ndarray:
     """Fan triangulation of polygons with ``counts`` (P,) corners: corner-id triangles (F, 3), int64."""
     counts = np.asarray(counts, np.int64)
+    if len(counts) and bool((counts == 3).all()):  # triangles already (most meshes): corner ids in order
+        return np.arange(3 * len(counts), dtype=np.int64).reshape(-1, 3)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     tri_counts = np.maximum(counts - 2, 0)
     polygon = np.repeat(np.arange(len(counts)), tri_counts)
@@ -300,13 +303,48 @@ def smooth_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     if len(faces):
         tri = vertices[faces]
         face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        for corner in range(3):
-            np.add.at(normals, faces[:, corner], face_normals)
+        # One bincount per axis over the corners taken column by column: the sums run in the order
+        # np.add.at over corner 0, 1, 2 would take (the same bits), 5-10x faster on a million triangles.
+        corners = faces.T.reshape(-1)
+        for axis in range(3):
+            normals[:, axis] = np.bincount(corners, np.tile(face_normals[:, axis], 3), minlength=len(vertices))
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     good = length[:, 0] > 1e-20
     normals[good] /= length[good]
     normals[~good] = (0.0, 1.0, 0.0)
     return normals
+
+
+def unique_rows(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(values, axis=0, return_inverse=True)`` for a 2-D numeric array, without its cost.
+
+    numpy sorts the rows as one structured value each, ~20x slower than a sort of numbers, which on a
+    million-triangle mesh made the writers' de-duplication of corners and primvars seconds long. Rows
+    of small non-negative integers are packed into one int64 key; other rows are ordered with
+    ``np.lexsort``. The rows come out in the same lexicographic order, so the result is numpy's.
+
+    Returns:
+        The distinct rows (U, K), sorted, and each input row's index into them (N,), int64.
+    """
+    values = np.asarray(values)
+    if values.ndim != 2 or len(values) == 0:
+        unique, inverse = np.unique(values, axis=0, return_inverse=True)
+        return unique, inverse.reshape(-1)
+    if np.issubdtype(values.dtype, np.integer) and values.min() >= 0:
+        spans = values.max(axis=0).astype(object) + 1  # Python ints: the product cannot overflow
+        if np.prod(spans) < 2**62:
+            key = np.zeros(len(values), np.int64)
+            for column, span in zip(values.T, spans.tolist(), strict=True):
+                key = key * span + column  # the first column most significant: lexicographic order
+            _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+            return values[first], inverse.reshape(-1)
+    order = np.lexsort(values.T[::-1])  # lexsort's last key is its primary one
+    ordered = values[order]
+    starts = np.ones(len(values), bool)
+    starts[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    inverse = np.empty(len(values), np.int64)
+    inverse[order] = np.cumsum(starts) - 1
+    return ordered[starts], inverse
 
 
 def texture_files(mesh: Mesh, target: Path) -> dict[int, str]:
