@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
+import time
 import traceback
 import warnings
 
@@ -49,9 +51,16 @@ class _Printer:
     ``--json`` is progress too, so stdout holds the JSON document alone.
     """
 
+    # A stage still running after PROGRESS_AFTER_S says so, then again every PROGRESS_EVERY_S: the
+    # stage lines come only when a stage ends, and a fine grid or a million-triangle write runs for
+    # many seconds. Short stages (most of them) stay one line each.
+    PROGRESS_AFTER_S = 2.0
+    PROGRESS_EVERY_S = 5.0
+
     def __init__(self, quiet: bool, *, json_output: bool = False):
         self.quiet = quiet
         self.json_output = json_output
+        self._running: threading.Event | None = None
 
     def __call__(self, *parts) -> None:
         if not self.quiet:
@@ -63,7 +72,31 @@ class _Printer:
         else:
             print(*parts, flush=True)
 
+    def stage_started(self, name: str) -> None:
+        """Watch a stage from another thread: a line once it has run PROGRESS_AFTER_S, then every
+        PROGRESS_EVERY_S, until :meth:`stage` reports its end."""
+        self.stop_progress()
+        if self.quiet:
+            return
+        done = self._running = threading.Event()
+
+        def watch() -> None:
+            start = time.perf_counter()
+            wait = self.PROGRESS_AFTER_S
+            while not done.wait(wait):
+                self(f"  {name:<14} running, {time.perf_counter() - start:.0f} s so far")
+                wait = self.PROGRESS_EVERY_S
+
+        threading.Thread(target=watch, name=f"rigwarp progress: {name}", daemon=True).start()
+
+    def stop_progress(self) -> None:
+        """End the watch of the running stage (one that failed never reports its end)."""
+        if self._running is not None:
+            self._running.set()
+            self._running = None
+
     def stage(self, name: str, seconds: float) -> None:
+        self.stop_progress()
         self(f"  {name:<14} {seconds * 1000:9.1f} ms")
 
 
@@ -100,8 +133,6 @@ def _end_table(skeleton, labels: dict[str, int] | None = None) -> list[str]:
 
 def _load_kernels(device, say: _Printer) -> None:
     """Load the Warp kernels up front, saying so first: the first run after an install compiles them."""
-    import time
-
     from .warmup import load_kernels
 
     say("  loading Warp kernels (compiled once after an install; `rigwarp warmup` does it ahead)")
@@ -127,7 +158,9 @@ def _cmd_inspect(args, say: _Printer) -> int:
     # propose the same limbs for the same mesh and skeleton.
     problem = None
     try:
-        labelled = extract_labelled(mesh, logic, device=args.device, on_stage=say.stage, **grid)
+        labelled = extract_labelled(
+            mesh, logic, device=args.device, on_stage=say.stage, on_stage_start=say.stage_started, **grid
+        )
         skeleton, proposal = labelled.geometric, labelled.proposal
     except LimbLabelError as exc:
         skeleton, proposal, problem = exc.geometric, exc.proposal, exc
@@ -233,6 +266,7 @@ def _cmd_rig(args, say: _Printer, *, mesh=None, skeleton=None, limbs=None) -> in
         limbs=limbs,
         **rig_keywords(args),
         on_stage=say.stage,
+        on_stage_start=say.stage_started,
     )
     rig = result.rig
     say(f"  {'total':<14} {sum(result.timings.values()) * 1000:9.1f} ms")
@@ -645,6 +679,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rigwarp: interrupted", file=sys.stderr)
         return 130
+    finally:
+        say.stop_progress()
 
 
 if __name__ == "__main__":

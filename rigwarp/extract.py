@@ -22,9 +22,20 @@ from .types import GeometricSkeleton, Mesh, VoxelGrid
 from .voxel_lists import grid_from_voxels, object_voxels
 from .voxelize import voxelize_mesh_device
 
-__all__ = ["StageCallback", "StageTimer", "as_mesh", "extract_skeleton", "extract_skeleton_device", "grids_to_host"]
+__all__ = [
+    "StageCallback",
+    "StageStartCallback",
+    "StageTimer",
+    "as_mesh",
+    "extract_skeleton",
+    "extract_skeleton_device",
+    "grids_to_host",
+]
 
 StageCallback = Callable[[str, float], None]
+"""Called with (stage name, seconds) after each stage."""
+StageStartCallback = Callable[[str], None]
+"""Called with the stage name as each stage starts (for progress on long stages)."""
 
 
 def as_mesh(mesh: Mesh | str | os.PathLike) -> Mesh:
@@ -33,13 +44,16 @@ def as_mesh(mesh: Mesh | str | os.PathLike) -> Mesh:
 
 
 class StageTimer:
-    """Times each stage and reports it to an optional callback."""
+    """Times each stage and reports its start and end to optional callbacks."""
 
-    def __init__(self, on_stage: StageCallback | None):
+    def __init__(self, on_stage: StageCallback | None, on_start: StageStartCallback | None = None):
         self.on_stage = on_stage
+        self.on_start = on_start
         self.timings: dict[str, float] = {}
 
     def run(self, name: str, work, *args, **kwargs):
+        if self.on_start is not None:
+            self.on_start(name)
         start = time.perf_counter()
         result = work(*args, **kwargs)
         self.timings[name] = time.perf_counter() - start
@@ -92,9 +106,11 @@ def grids_to_host(occupancy, curve_device, origin, length) -> tuple[VoxelGrid, V
 
 
 def extract_skeleton_device(
-    mesh, voxel_size, voxel_length, inside, max_voxels, device, on_stage
+    mesh, voxel_size, voxel_length, inside, max_voxels, device, on_stage, on_stage_start=None
 ) -> tuple[GeometricSkeleton, wp.array]:
     """:func:`extract_skeleton`, also returning the solid's occupancy still on the device (for skinning).
+
+    ``on_stage_start``, where given, is called with each stage's name as it starts.
 
     Returns:
         The skeleton and the solid's occupancy, a Warp array of shape (nx, ny, nz), uint8, on ``device``.
@@ -102,7 +118,7 @@ def extract_skeleton_device(
     mesh = as_mesh(mesh)
     device = resolve_device(device)
     check_pipeline_memory(mesh, voxel_size=voxel_size, voxel_length=voxel_length, inside=inside, device=device)
-    stages = StageTimer(on_stage)
+    stages = StageTimer(on_stage, on_stage_start)
     # The occupancy stays on the device from voxelization through thinning; both grids are read back
     # once, for the host-side tree. (On CUDA the voxelize time is then partly counted in thin's.)
     occupancy, origin, length = stages.run(

@@ -23,7 +23,7 @@ from .auto_limbs import (
 )
 from .diagnose import check_usable_ends
 from .errors import InputError
-from .extract import StageCallback, StageTimer, as_mesh, extract_skeleton, extract_skeleton_device
+from .extract import StageCallback, StageStartCallback, StageTimer, as_mesh, extract_skeleton, extract_skeleton_device
 from .fit import LimbPick, fit
 from .gltf import GLTF_SUFFIXES, write_gltf
 from .limb_picks import resolve_limb_nodes
@@ -93,6 +93,7 @@ def extract_labelled(
     max_voxels: int = 512**3,
     device=None,
     on_stage: StageCallback | None = None,
+    on_stage_start: StageStartCallback | None = None,
 ) -> LabelledSkeleton:
     """Extract the geometric skeleton and label its limbs, on finer grids where the labels are unsure.
 
@@ -109,6 +110,7 @@ def extract_labelled(
         limbs, limb_joints: As for :func:`rigwarp.fit.fit`.
         threshold: Smallest confidence (0..1) accepted for every automatic label.
         voxel_size, voxel_length, inside, max_voxels, device, on_stage: As for :func:`extract_skeleton`.
+        on_stage_start: Called with each extraction stage's name as it starts (every size tried).
 
     Returns:
         The skeleton, the five limb end nodes and the proposal.
@@ -131,7 +133,7 @@ def extract_labelled(
     for attempt, length in enumerate(lengths):
         try:
             geometric, occupancy = extract_skeleton_device(
-                mesh, voxel_size, length, inside, max_voxels, device, on_stage
+                mesh, voxel_size, length, inside, max_voxels, device, on_stage, on_stage_start
             )
         except InputError:
             if attempt == 0:
@@ -225,7 +227,15 @@ def rig(
 def _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid) -> tuple[LabelledSkeleton, Rig]:
     """:func:`extract_labelled` then :func:`rigwarp.fit.fit`, timed into ``stages`` (``label``, ``fit``)."""
     start = time.perf_counter()
-    labelled = extract_labelled(mesh, logic, limbs=limbs, limb_joints=limb_joints, on_stage=stages.on_stage, **grid)
+    labelled = extract_labelled(
+        mesh,
+        logic,
+        limbs=limbs,
+        limb_joints=limb_joints,
+        on_stage=stages.on_stage,
+        on_stage_start=stages.on_start,
+        **grid,
+    )
     geometric = labelled.geometric
     stages.timings.update({k: v for k, v in geometric.timings.items() if k in ("voxelize", "thin", "tree")})
     # Extractions at finer sizes and the labelling, beyond the chosen extraction's own stages.
@@ -262,6 +272,7 @@ def rig_to_usd(
     debug_layer: bool = False,
     device=None,
     on_stage: StageCallback | None = None,
+    on_stage_start: StageStartCallback | None = None,
     skinning_method: str = "classicLinear",
 ) -> RigResult:
     """The whole ``rigwarp rig`` job: extract, fit, skin, retarget and write UsdSkel.
@@ -273,6 +284,12 @@ def rig_to_usd(
         frame_range, stride: Which source frames to retarget (see :func:`rigwarp.retarget.retarget_motion`).
         animate: Retarget and write the file's motion where it has one.
         debug_layer: Also write the geometric skeleton's inspection prims.
+        on_stage: Called with (stage name, seconds) after each stage: ``load``, ``load skeleton``,
+            ``voxelize``, ``thin``, ``tree`` (once per voxel size tried), ``fit``, ``skin``,
+            ``retarget`` (where there is motion) and ``write`` (where there is an output), in that order.
+        on_stage_start: Called with the stage name as each of those stages starts, so a caller can
+            show progress on a long one (the CLI prints a line for a stage running over 2 s). Nothing
+            is reported without these callbacks.
         skinning_method: ``"classicLinear"`` or ``"dualQuaternion"``, written as the USD file's
             ``skel:skinningMethod`` (:func:`rigwarp.usdskel.write_usd`); glTF has linear blend
             skinning only, so a glTF output warns and stays linear.
@@ -282,7 +299,7 @@ def rig_to_usd(
         check_output_path(output, USD_SUFFIXES + GLTF_SUFFIXES, "a rigged asset")
     if skinning_method not in SKINNING_METHODS:
         raise InputError(f"skinning method must be one of {', '.join(SKINNING_METHODS)}, got {skinning_method!r}")
-    stages = StageTimer(on_stage)
+    stages = StageTimer(on_stage, on_stage_start)
     mesh = stages.run("load", as_mesh, mesh)
     logic = stages.run("load skeleton", _as_logic, skeleton, skeleton_up, mesh)
     grid = dict(voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device)

@@ -267,3 +267,39 @@ def test_labels_stay_inside_the_picture():
             extent = text.get_window_extent(renderer)
             assert frame.x0 <= extent.x0 and extent.x1 <= frame.x1, text.get_text()
             assert frame.y0 <= extent.y0 and extent.y1 <= frame.y1, text.get_text()
+
+
+def test_a_long_stage_says_it_is_running_and_quiet_says_nothing(monkeypatch, capsys):
+    """Print a 'running' line for a stage past the progress delay, then its time; print nothing under -q."""
+    import time
+
+    from rigwarp.cli import _Printer
+
+    monkeypatch.setattr(_Printer, "PROGRESS_AFTER_S", 0.05)
+    say = _Printer(False)
+    say.stage_started("skin")
+    seen, deadline = "", time.monotonic() + 10.0
+    while "running" not in seen and time.monotonic() < deadline:  # the watch prints from its own thread
+        time.sleep(0.02)
+        seen += capsys.readouterr().err
+    say.stage("skin", 0.25)
+    seen += capsys.readouterr().err
+    assert re.search(r"skin\s+running, \d+ s so far", seen) and re.search(r"skin\s+250\.0 ms", seen)
+    time.sleep(0.2)  # the watch has stopped: nothing more comes
+    assert capsys.readouterr().err == ""
+
+    quiet = _Printer(True)
+    quiet.stage_started("skin")
+    time.sleep(0.2)
+    quiet.stage("skin", 0.2)
+    assert capsys.readouterr().err == ""
+
+
+def test_quiet_rig_prints_nothing_even_where_progress_would_show(mannequin_obj, tmp_path, monkeypatch, capsys):
+    """Keep stderr empty under -q on success with the progress delay at zero (every stage 'long')."""
+    from rigwarp.cli import _Printer
+
+    monkeypatch.setattr(_Printer, "PROGRESS_AFTER_S", 0.0)
+    out = tmp_path / "m.usdc"
+    assert main(["-q", "rig", str(mannequin_obj), "--skeleton", str(DEMO_BVH_PATH), "-o", str(out)]) == 0
+    assert capsys.readouterr().err == "" and out.is_file()

@@ -216,3 +216,32 @@ def test_cli_inspect_and_rig_propose_the_same_limbs(tmp_path, capsys):
     assert main(["-q", "rig", str(mesh), "--skeleton", str(skeleton), "-o", str(out), "--json", "--no-motion"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["limbs"] == proposed
+
+
+def test_rig_to_usd_reports_each_stage_start_and_end_in_order(mannequin, tmp_path):
+    """Report every stage's start then its end, one stage at a time, in the documented order."""
+    events = []
+    limbs = {tag: tuple(p) for tag, p in load_demo_limbs().items()}
+    result = rig_to_usd(
+        mannequin.mesh,
+        DEMO_BVH_PATH,
+        tmp_path / "demo.usdc",
+        limbs=limbs,
+        device="cpu",
+        on_stage=lambda name, seconds: events.append(("end", name, seconds)),
+        on_stage_start=lambda name: events.append(("start", name)),
+    )
+    starts = [e[1] for e in events if e[0] == "start"]
+    assert starts == ["load", "load skeleton", "voxelize", "thin", "tree", "fit", "skin", "retarget", "write"]
+    for k, name in enumerate(starts):  # no stage starts before the previous one has ended
+        assert events[2 * k] == ("start", name)
+        assert events[2 * k + 1][:2] == ("end", name) and events[2 * k + 1][2] >= 0
+    assert {e[1]: e[2] for e in events if e[0] == "end"} == {k: result.timings[k] for k in starts}
+
+
+def test_rig_to_usd_without_callbacks_is_silent(mannequin, tmp_path, capfd):
+    """Print nothing from the library itself when no callback is given."""
+    limbs = {tag: tuple(p) for tag, p in load_demo_limbs().items()}
+    rig_to_usd(mannequin.mesh, DEMO_BVH_PATH, tmp_path / "demo.usda", limbs=limbs, device="cpu", animate=False)
+    captured = capfd.readouterr()
+    assert captured.out == "" and captured.err == ""
