@@ -363,3 +363,60 @@ def test_shared_gltf_round_trips_uvs_materials_and_parts(shared_data, tmp_path, 
             view = gltf.bufferViews[image.bufferView]
             blob = gltf.binary_blob()[view.byteOffset : view.byteOffset + view.byteLength]
             assert blob == material.base_color_texture.read_bytes()
+
+
+def test_write_gltf_keeps_the_vertex_order_and_the_arrays(tmp_path):
+    """Read back positions, indices and normals as given, in a vertex order that is not first use."""
+    from rigwarp.writing import smooth_normals
+
+    rig, mesh, weights, _ = _chain_rig()
+    rng = np.random.default_rng(4)
+    numbering = rng.permutation(len(mesh.vertices))  # vertex v becomes numbering[v]
+    vertices = np.empty_like(mesh.vertices)
+    vertices[numbering] = mesh.vertices
+    shuffled = Mesh(vertices * 0.01, numbering[mesh.faces], name="shuffled", up_axis="Y", meters_per_unit=1.0)
+    indices, values = (np.empty_like(a) for a in weights)
+    indices[numbering], values[numbering] = weights
+    gltf = read_gltf(write_gltf(tmp_path / "s.glb", rig, shuffled, weights=(indices, values)))
+    primitive = gltf.meshes[0].primitives[0]
+    np.testing.assert_array_equal(
+        accessor_array(gltf, primitive.attributes.POSITION), shuffled.vertices.astype(np.float32)
+    )
+    np.testing.assert_array_equal(accessor_array(gltf, primitive.indices).reshape(-1, 3), shuffled.faces)
+    np.testing.assert_allclose(
+        accessor_array(gltf, primitive.attributes.NORMAL), smooth_normals(shuffled.vertices, shuffled.faces), atol=1e-7
+    )
+    joints = np.concatenate(
+        [accessor_array(gltf, primitive.attributes.JOINTS_0), accessor_array(gltf, primitive.attributes.JOINTS_1)], 1
+    )
+    written = np.concatenate(
+        [accessor_array(gltf, primitive.attributes.WEIGHTS_0), accessor_array(gltf, primitive.attributes.WEIGHTS_1)], 1
+    )
+    for v in range(len(vertices)):  # per vertex the same joints with the same (merged, normalised) weights
+        want: dict[int, float] = {}
+        for j, w in zip(indices[v].tolist(), (values[v] / values[v].sum()).tolist(), strict=True):
+            want[j] = want.get(j, 0.0) + w
+        got = {int(j): float(w) for j, w in zip(joints[v], written[v], strict=True) if w > 0}
+        assert got.keys() == want.keys()
+        np.testing.assert_allclose([got[j] for j in want], list(want.values()), atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "rows",
+    [
+        np.random.default_rng(0).integers(0, 7, (500, 3)),  # small non-negative ints: one packed key
+        np.random.default_rng(1).integers(-4, 4, (500, 2)),  # negative ints: the lexsort path
+        np.random.default_rng(2).integers(0, 2**40, (50, 3)),  # too wide to pack
+        np.random.default_rng(3).random((500, 2)).round(1).astype(np.float32),  # repeated UVs
+        np.array([[0.0, 1.0], [np.nan, 0.0], [0.0, 1.0], [np.nan, 0.0], [-1.0, 2.0]]),
+        np.zeros((0, 2)),
+    ],
+)
+def test_unique_rows_is_numpys_unique_of_rows(rows):
+    """Give np.unique(axis=0, return_inverse=True)'s rows and inverse, which the writers relied on."""
+    from rigwarp.writing import unique_rows
+
+    unique, inverse = unique_rows(rows)
+    want, want_inverse = np.unique(rows, axis=0, return_inverse=True)
+    np.testing.assert_array_equal(unique, want)
+    np.testing.assert_array_equal(inverse, want_inverse.reshape(-1))

@@ -358,6 +358,60 @@ def test_write_usd_empty_mesh_writes_empty_mesh(tmp_path):
     assert len(UsdSkel.BindingAPI(stage.GetDefaultPrim().GetChild("Mesh")).GetJointIndicesPrimvar().Get()) == 0
 
 
+def _subdivided_box() -> Mesh:
+    """The test box split (each triangle into four) with the new edge-midpoint vertices numbered after the
+    old ones, as trimesh's subdivide does: face corners jump between the two ranges (the vertex order
+    in which USD's crate writer is slowest), and that order must come back as it was written."""
+    box = _make_mesh()
+    faces = np.asarray(box.faces, np.int64)
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    unique, edge_id = np.unique(edges, axis=0, return_inverse=True)
+    mid = len(box.vertices) + edge_id.reshape(3, -1).T  # (F, 3): midpoints of edges ab, bc, ca
+    a, b, c = faces.T
+    ab, bc, ca = mid.T
+    split = np.concatenate([np.stack(t, 1) for t in ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])])
+    vertices = np.concatenate([box.vertices, box.vertices[unique].mean(axis=1)])
+    return Mesh(vertices, split, name="subdivided", up_axis="Y", meters_per_unit=None)
+
+
+@pytest.mark.parametrize("suffix", [".usdc", ".usda"])
+def test_write_usd_arrays_read_back_equal_to_the_inputs(tmp_path, suffix):
+    """Read back points, topology, normals and influences exactly as given, in the vertex order given."""
+    from rigwarp.writing import smooth_normals
+
+    rig, mesh = _make_rig(), _subdivided_box()
+    indices_in, weights_in = _make_weights(len(mesh.vertices), seed=3)
+    path = write_usd(tmp_path / f"rig{suffix}", rig, mesh, weights=(indices_in, weights_in))
+    stage = Usd.Stage.Open(str(path))
+    usd_mesh = UsdGeom.Mesh(stage.GetDefaultPrim().GetChild("Mesh"))
+    points = usd_mesh.GetPointsAttr()
+    assert points.GetTypeName() == Sdf.ValueTypeNames.Point3fArray
+    np.testing.assert_array_equal(np.asarray(points.Get()), mesh.vertices.astype(np.float32))
+    np.testing.assert_array_equal(np.asarray(usd_mesh.GetFaceVertexIndicesAttr().Get()), mesh.faces.reshape(-1))
+    np.testing.assert_array_equal(np.asarray(usd_mesh.GetFaceVertexCountsAttr().Get()), np.full(len(mesh.faces), 3))
+    assert usd_mesh.GetNormalsInterpolation() == UsdGeom.Tokens.vertex
+    np.testing.assert_array_equal(
+        np.asarray(usd_mesh.GetNormalsAttr().Get()), smooth_normals(mesh.vertices, mesh.faces).astype(np.float32)
+    )
+    binding = UsdSkel.BindingAPI(usd_mesh.GetPrim())
+    joint_indices, joint_weights = binding.GetJointIndicesPrimvar(), binding.GetJointWeightsPrimvar()
+    assert joint_indices.GetTypeName() == Sdf.ValueTypeNames.IntArray
+    assert joint_weights.GetTypeName() == Sdf.ValueTypeNames.FloatArray
+    assert joint_indices.GetElementSize() == joint_weights.GetElementSize() == INFLUENCE_COUNT
+    # What UsdSkel's own normalise-and-sort gives (random weights: no ties to order).
+    expected = (weights_in / weights_in.sum(axis=1, keepdims=True)).astype(np.float32)
+    order = np.argsort(-expected, axis=1, kind="stable")
+    np.testing.assert_array_equal(
+        np.asarray(joint_indices.Get()).reshape(-1, INFLUENCE_COUNT), np.take_along_axis(indices_in, order, 1)
+    )
+    np.testing.assert_allclose(
+        np.asarray(joint_weights.Get()).reshape(-1, INFLUENCE_COUNT),
+        np.take_along_axis(expected, order, 1),
+        rtol=0,
+        atol=1e-7,
+    )
+
+
 @pytest.mark.parametrize(("suffix", "crate"), [(".usda", False), (".usdc", True), (".usd", True)])
 def test_write_usd_format_follows_suffix(tmp_path, suffix, crate):
     """Write text for .usda and crate for .usdc / .usd."""
