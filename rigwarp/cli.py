@@ -233,6 +233,7 @@ def rig_keywords(args) -> dict:
     return dict(
         limb_joints=parse_pairs(args.limb_joint, "--limb-joint"),
         joint_placement=args.joint_placement,
+        hands=args.hands,
         skeleton_up=args.skeleton_up,
         voxel_size=args.voxel_size,
         voxel_length=args.voxel_length,
@@ -504,6 +505,12 @@ def _add_rig_options(p: argparse.ArgumentParser) -> None:
         default="refined",
         help="refined: move joints to the body's evidence (bends, thickness); arclength: arc length per chain "
         "split at the chest; paper: the paper's arc length from the root to each end",
+    )
+    p.add_argument(
+        "--no-hands",
+        dest="hands",
+        action="store_false",
+        help="carry the fingers with the hand instead of refitting them on a finer grid around each hand",
     )
     p.add_argument(
         "--skeleton-up",

@@ -199,6 +199,7 @@ def rig(
     limbs: Mapping[str, LimbPick] | str = "auto",
     limb_joints: Mapping[str, str] | None = None,
     joint_placement: str = "refined",
+    hands: bool = True,
     skeleton_up: str | None = None,
     voxel_size: float = 0.0065,
     voxel_length: float | None = None,
@@ -214,6 +215,8 @@ def rig(
             right_foot; ``"auto"`` (or a partial mapping) labels the missing ones automatically.
         limb_joints: Logic joint names overriding the automatic limb tags.
         joint_placement: ``"refined"`` (default), ``"arclength"`` or ``"paper"``; see :func:`rigwarp.fit.fit`.
+        hands: Refit the fingers on a finer grid around each hand (:mod:`rigwarp.hands`); ``False``
+            carries them with the hand.
         skeleton_up: ``"Y"`` or ``"Z"``: the skeleton file's up axis; ``None`` detects it (see
             :func:`rigwarp.skeleton_io.load_skeleton`). The skeleton is then turned to the mesh's up axis.
         voxel_size, voxel_length, max_voxels, device: As for :func:`extract_skeleton`.
@@ -221,10 +224,12 @@ def rig(
     mesh = as_mesh(mesh)
     logic = _as_logic(skeleton, skeleton_up, mesh)
     grid = dict(voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device)
-    return _fit_labelled(mesh, logic, StageTimer(None), limbs, limb_joints, joint_placement, grid)[1]
+    return _fit_labelled(mesh, logic, StageTimer(None), limbs, limb_joints, joint_placement, grid, hands)[1]
 
 
-def _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid) -> tuple[LabelledSkeleton, Rig]:
+def _fit_labelled(
+    mesh, logic, stages, limbs, limb_joints, joint_placement, grid, hands=True
+) -> tuple[LabelledSkeleton, Rig]:
     """:func:`extract_labelled` then :func:`rigwarp.fit.fit`, timed into ``stages`` (``label``, ``fit``)."""
     start = time.perf_counter()
     labelled = extract_labelled(
@@ -249,6 +254,7 @@ def _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid
         limb_joints=limb_joints,
         joint_placement=joint_placement,
         mesh=mesh,
+        hands=hands,
     )
     return labelled, fitted
 
@@ -262,6 +268,7 @@ def rig_to_usd(
     limbs: Mapping[str, LimbPick] | str = "auto",
     limb_joints: Mapping[str, str] | None = None,
     joint_placement: str = "refined",
+    hands: bool = True,
     skeleton_up: str | None = None,
     voxel_size: float = 0.0065,
     voxel_length: float | None = None,
@@ -304,7 +311,7 @@ def rig_to_usd(
     mesh = stages.run("load", as_mesh, mesh)
     logic = stages.run("load skeleton", _as_logic, skeleton, skeleton_up, mesh)
     grid = dict(voxel_size=voxel_size, voxel_length=voxel_length, max_voxels=max_voxels, device=device)
-    labelled, fitted = _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid)
+    labelled, fitted = _fit_labelled(mesh, logic, stages, limbs, limb_joints, joint_placement, grid, hands)
     geometric, occupancy = labelled.geometric, labelled.occupancy
     indices, weights = stages.run(
         "skin",

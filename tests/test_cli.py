@@ -303,3 +303,13 @@ def test_quiet_rig_prints_nothing_even_where_progress_would_show(mannequin_obj, 
     out = tmp_path / "m.usdc"
     assert main(["-q", "rig", str(mannequin_obj), "--skeleton", str(DEMO_BVH_PATH), "-o", str(out)]) == 0
     assert capsys.readouterr().err == "" and out.is_file()
+
+
+def test_no_hands_reaches_the_fit():
+    """--no-hands carries the fingers: rig's keywords say so, and without it the hand fit is on."""
+    from rigwarp.cli import build_parser, rig_keywords
+
+    parser = build_parser()
+    base = ["rig", "body.obj", "--skeleton", "walk.bvh", "-o", "out.usda"]
+    assert rig_keywords(parser.parse_args(base))["hands"] is True
+    assert rig_keywords(parser.parse_args([*base, "--no-hands"]))["hands"] is False

@@ -151,3 +151,16 @@ def test_shared_character_fingers_inside_and_close(shared_data):
         assert np.linalg.norm(tip - case.joint_positions[thumb_tip]) < min(
             np.linalg.norm(tip - case.joint_positions[o]) for o in others
         )
+
+
+def test_rig_without_hands_carries_the_fingers(shared_data):
+    """rig(hands=False) carries the fingers of the character's own skeleton; the default refits them."""
+    from rigwarp.pipeline import rig
+
+    mesh = shared_data / "characters" / "quaternius" / "Superhero_Male_FullBody.gltf"
+    if not mesh.is_file():
+        pytest.skip("shared Quaternius superhero missing")
+    on, off = rig(mesh, mesh), rig(mesh, mesh, hands=False)  # its own skeleton, with fingers
+    assert on.diagnostics["hands_fitted"] > 0
+    assert off.diagnostics.get("hands_fitted", 0) == 0
+    assert not np.allclose(on.positions, off.positions)
