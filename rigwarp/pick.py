@@ -242,7 +242,7 @@ def intersect_ray(vertices: np.ndarray, faces: np.ndarray, origin, direction) ->
 
 
 def _rig_subparser() -> argparse.ArgumentParser:
-    from .cli import build_parser
+    from .cli_args import build_parser
 
     parser = build_parser()
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
@@ -377,7 +377,7 @@ class PickSession:
         Returns:
             The :class:`rigwarp.pipeline.RigResult`.
         """
-        from .cli import build_parser, rig_keywords
+        from .cli_args import build_parser, rig_keywords
         from .limb_args import parse_limbs
         from .pipeline import rig_to_usd
 
