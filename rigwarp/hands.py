@@ -200,8 +200,11 @@ def hand_tree(
 
 def face_columns(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     """Each triangle's (x, y) bounds [mesh units]: lows (F, 2) and highs (F, 2), for :func:`box_solid`."""
-    corners = mesh.vertices[mesh.faces][:, :, :2]
-    return corners.min(axis=1), corners.max(axis=1)
+    # Three (F, 2) gathers and elementwise min/max: the same values as reducing an (F, 3, 2) gather
+    # over its middle axis, several times faster on a million triangles.
+    xy = np.ascontiguousarray(mesh.vertices[:, :2])
+    a, b, c = (xy[mesh.faces[:, k]] for k in range(3))
+    return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
 
 
 def box_solid(
@@ -256,6 +259,7 @@ def move_limb_ends_inside(
     mesh: Mesh,
     geometric: GeometricSkeleton,
     *,
+    face_bounds: tuple[np.ndarray, np.ndarray] | None = None,
     device=None,
 ) -> int:
     """Move every joint below the head, hand and foot joints that lies outside the mesh into it (in place).
@@ -266,12 +270,15 @@ def move_limb_ends_inside(
     its parent's move; then one outside moves along the line to its parent to the first point inside
     (:func:`rigwarp.placement.pull_inside`), so each bone keeps its direction and the orientations stay.
 
+    ``face_bounds`` (:func:`face_columns` of ``mesh``) saves recomputing them.
+
     Returns:
         The number of joints moved (not counting those only following their parent).
     """
     moved = 0
     voxel_length = LIMB_END_VOXEL_SHARE * geometric.voxel_length
-    face_bounds = face_columns(mesh)
+    if face_bounds is None:
+        face_bounds = face_columns(mesh)
     for top in tags.joints.values():
         joints = [j for j in range(top + 1, logic.joint_count) if _below(logic.parents, j, top)]
         if not joints or np.isnan(positions[[top, *joints]]).any():
@@ -372,7 +379,7 @@ def fit_hands(
         _orient_hand(logic, rest, positions, rotations, hand, scale)
     report["hand_seconds"] = time.perf_counter() - start
     report["limb_end_joints_moved_inside"] = move_limb_ends_inside(
-        logic, positions, tags, mesh, geometric, device=device
+        logic, positions, tags, mesh, geometric, face_bounds=face_bounds, device=device
     )
     return report
 
