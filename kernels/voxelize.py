@@ -376,17 +376,13 @@ def voxel_label(
     if votes_decide:
         return unanimous(status[i, j, k])
     half = wp.float64(0.5)
-    p = wp.vec3(
-        float(origin[0] + (wp.float64(i) + half) * voxel_length),
-        float(origin[1] + (wp.float64(j) + half) * voxel_length),
-        float(origin[2] + (wp.float64(k) + half) * voxel_length),
-    )
-    # Far from every cap the integer depth alone decides.
     centre = wp.vec3d(
         origin[0] + (wp.float64(i) + half) * voxel_length,
         origin[1] + (wp.float64(j) + half) * voxel_length,
         origin[2] + (wp.float64(k) + half) * voxel_length,
     )
+    p = wp.vec3(float(centre[0]), float(centre[1]), float(centre[2]))  # the queries take float32
+    # Far from every cap the integer depth alone decides.
     bound = wp.float64(0.0)
     for c in range(cap_centres.shape[0]):
         gap = wp.length(centre - cap_centres[c]) - cap_bounds[c][0]
