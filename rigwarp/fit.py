@@ -339,7 +339,10 @@ _HIPS_ACROSS_COS = 0.7
 """The hip joints are spread only where the line between them is within about 45 degrees of square
 to the spine (cosine <= 0.7): the pelvis's axis. Thighs fused into one trunk put them one above the
 other, and spreading along that line moved a hip joint down the thigh (makehuman 01_01 frame 1466:
-upper leg 4.3 -> 8.0 %). ORACLE ends, seed 1: own mean 3.57 -> 3.55 %, mocapbank 4.82 -> 4.81 %."""
+upper leg 4.3 -> 8.0 %). 45 degrees is the structural half-way between across and along, not tuned.
+Over the whole broad benchmark, ORACLE ends, seed 1 (442 cases): own mean 3.57 -> 3.55 %, mocapbank
+4.82 -> 4.81 %, CMU 6.05 % both; seed 2 (with the legs-split-at-the-feet rule, against neither):
+3.535 -> 3.516 %."""
 
 
 def _spread_hip_joints(

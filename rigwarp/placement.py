@@ -193,7 +193,9 @@ Below it the legs' curves split near the feet (legs together, crossed in a walk)
 crosses ankles and knees, so the thickness test fails. It is half the smallest share of a pose
 without fused legs measured on the broad benchmark (0.31: the short-legged Kenney zombie with CMU's
 skeleton), so a short-legged character is not taken for fused legs. With ORACLE ends (seed 1, 442
-cases): own mean 3.65 -> 3.57 %, p95 12.5 -> 12.1 %; CMU 6.08 -> 6.05 %; mocapbank 4.88 -> 4.82 %."""
+cases): own mean 3.65 -> 3.57 %, p95 12.5 -> 12.1 %; CMU 6.08 -> 6.05 %; mocapbank 4.88 -> 4.82 %; shares
+0.15 to 0.5 scored alike on own, so the lowest safe one is kept. Seed 2 (443 cases, own, this rule and
+the hip-spread gate of :mod:`rigwarp.fit` together against neither): 3.535 -> 3.516 %."""
 
 FUSED_LEGS_LONGEST = 0.9
 """Largest share of the spine path an extreme fusion may move the hip point up (the chest stays above)."""
