@@ -29,9 +29,10 @@ How, in the order :func:`propose_limbs` runs it:
    where the skeleton of a head breaks up); of all their ends the one farthest from the hip (the
    crown, else the highest face stub) is the head label.
 4. **Contacts.** A hand or foot whose end lies within :data:`_CONTACT_SHARE` of the diameter of
-   another part's surface (a hand on the hip, clasped hands) has its confidence scaled by
-   :data:`_CONTACT_FACTOR`: cutting the contact loop may have rerouted the limb (the hand hanging from
-   the hip, the elbow left as an end) or merged two limbs into one end.
+   another part's surface has its confidence scaled by :data:`_CONTACT_FACTOR` where the contact
+   leaves doubt: cutting the contact loop may have merged two limbs' ends (a hand on the face,
+   clasped hands: the end touches another limb's end region) or rerouted the limb (the hand hanging
+   from the hip, the elbow left as an end: then its pair's lengths fit worse than one sigma).
 5. **Left and right.** The hands' (feet's) lateral axis is taken near the chest (hip), where the
    limbs leave the trunk. With the up direction ``u`` (hip -> chest) and the front ``f``, a limb is
    the left one when it lies on the side of ``u x f`` (a character facing +Z with Y up has its left
@@ -80,7 +81,7 @@ FRONT_CUES = ("feet", "face", "knees", "none")
 
 # Ends whose subtree below a common node is shorter than this share of the tree diameter form one cluster.
 _CLUSTER_SHARE = 0.1
-# Only this many candidates (by branch length, plus the most head-like one) enter the assignment search.
+# Only this many candidates (by own branch length, plus the most head-like ones) enter the assignment search.
 _MAX_CANDIDATES = 11
 # Beside them, this many of the thickest-tipped candidates (the head is the shortest limb).
 _HEADLIKE_CANDIDATES = 3
@@ -112,9 +113,18 @@ _FIT_ENERGY_SCALE = 4.0
 # share this much of the shorter route.
 _SAME_LIMB_SHARE = 0.3
 # A hand or foot whose end comes closer than this share of the diameter to another part's surface
-# touches it; its confidence is multiplied by _CONTACT_FACTOR.
+# touches it; its confidence is multiplied by _CONTACT_FACTOR where the contact leaves doubt: at
+# another limb's end region (within _CONTACT_END_SHARE of the diameter of a head, hand or foot end),
+# where which end is which is unsure (a hand on the face, clasped hands, crossed feet), or where the
+# limb's pair fits its lengths worse than _CONTACT_DOUBT (a sum of squared one-sigma terms: one
+# sigma), the sign that the contact rerouted the limb. A hand resting on the hip or thigh with arms
+# of the right lengths is not doubted: on the broad benchmark (seed 1, 450 cases, finer grids where
+# unsure) that turned 10 right stops into right rigs for 1 more wrong one, where dropping the factor
+# altogether had cost 6 confident wrong labels for 15 right ones.
 _CONTACT_SHARE = 0.0125
 _CONTACT_FACTOR = 0.7
+_CONTACT_END_SHARE = 0.1
+_CONTACT_DOUBT = 1.0
 # Side confidence: 0.5 with no front cue, rising to 1 as the agreed cue strength grows past this.
 _SIDE_STRENGTH_SCALE = 0.08
 _CUE_WEIGHTS = {"feet": 1.0, "face": 0.8, "knees": 0.6}
@@ -231,7 +241,8 @@ def propose_limbs(
     Raises:
         InputError: If ``fixed`` names an unknown tag, a node that is not an end node, a bad point,
             or one end node for two tags.
-        SkeletonError: If the skeleton has fewer than five end nodes.
+        SkeletonError: If the skeleton has fewer than five end nodes, or its ends form fewer than five
+            separate limbs.
     """
     ends = geometric.end_nodes
     fixed_nodes = resolve_limb_nodes(geometric, fixed, partial=True) if fixed else {}
@@ -243,6 +254,13 @@ def propose_limbs(
     tree = _Tree(geometric)
     clusters = _clusters(tree)
     candidates = _candidates(tree, clusters, fixed_nodes)
+    if len(candidates) < len(LIMBS):
+        raise SkeletonError(
+            f"the geometric skeleton's {len(ends)} end nodes form only {len(candidates)} separate limb(s) "
+            f"(ends whose branches meet within {_CLUSTER_SHARE:.0%} of the body's length are one limb, as "
+            "fingers are); a body needs five (head, two hands, two feet). Try a smaller --voxel-size so "
+            "touching limbs separate, or give all five with --limbs"
+        )
     proportions = _proportions(logic, limb_joints)
     search = _Search(tree, candidates, proportions, fixed_nodes)
     return search.proposal()
@@ -300,6 +318,7 @@ class _Tree:
         self.graph = self.graph.tocsr()
         self._dist: dict[int, np.ndarray] = {}
         self._pred: dict[int, np.ndarray] = {}
+        self._height: np.ndarray | None = None
         self.ends = geometric.end_nodes
         self.end_distances = self.distances_from(self.ends)
         self.diameter = float(self.end_distances[:, self.ends].max()) if len(self.ends) else 0.0
@@ -325,6 +344,43 @@ class _Tree:
             nodes.append(int(pred[nodes[-1]]))
         return np.array(nodes, dtype=np.int64)
 
+    def own_branch_lengths(self) -> dict[int, float]:
+        """Each end's own branch [mesh units]: the path from the end up (towards the centre) to where a
+        longer branch joins it.
+
+        Rooted at the centre, a limb's end keeps its whole limb (a hand: up to the shoulder, where the
+        longer spine joins), while a fold of a skirt or a strap keeps only its few voxels to the limb
+        or trunk it sits on; its distance to the centre, by contrast, is as long as the limb's.
+        """
+        dist = self.distances_from(np.array([self.center]))[0]
+        pred = self._pred[self.center]
+        height = self.heights()
+        tolerance = 1e-9 * max(self.diameter, 1e-12)
+        out = {}
+        for e in self.ends:
+            node = int(e)
+            while pred[node] >= 0:
+                parent = int(pred[node])
+                if height[parent] > height[node] + dist[node] - dist[parent] + tolerance:
+                    node = parent  # a longer branch joins here: this end's own branch ends at it
+                    break
+                node = parent
+            out[int(e)] = float(dist[e] - dist[node])
+        return out
+
+    def heights(self) -> np.ndarray:
+        """Longest path [mesh units] from each node down to an end of its subtree (rooted at the centre), (N,)."""
+        if self._height is None:
+            dist = self.distances_from(np.array([self.center]))[0]
+            pred = self._pred[self.center]
+            height = np.zeros(self.g.node_count)
+            for n in np.argsort(-dist):
+                p = pred[n]
+                if p >= 0:
+                    height[p] = max(height[p], height[n] + dist[n] - dist[p])
+            self._height = height
+        return self._height
+
     def arc(self, nodes: np.ndarray) -> np.ndarray:
         """Cumulative arc length [mesh units] along ``nodes``, starting at 0."""
         return arc_lengths(self.g.positions[nodes])
@@ -342,15 +398,8 @@ class _Cluster:
 
 def _clusters(tree: _Tree) -> list[_Cluster]:
     """Group ends whose common subtree (rooted at the tree centre) is short: fingers, toes, nose and crown."""
-    g = tree.g
-    dist = tree.distances_from(np.array([tree.center]))[0]
+    height = tree.heights()  # longest path down to an end of the subtree below each node
     pred = tree._pred[tree.center]
-    order = np.argsort(-dist)
-    height = np.zeros(g.node_count)  # longest path down to an end of the subtree below each node
-    for n in order:
-        p = pred[n]
-        if p >= 0:
-            height[p] = max(height[p], height[n] + dist[n] - dist[p])
     limit = _CLUSTER_SHARE * tree.diameter
     tops: dict[int, list[int]] = {}
     for e in tree.ends:
@@ -411,7 +460,14 @@ def _candidates(tree: _Tree, clusters: list[_Cluster], fixed: dict[str, int]) ->
                 _Candidate(cluster, extra, [], float(dist[extra]), out[-1].tip_thickness, out[-1].limb_thickness)
             )
     if len(out) > _MAX_CANDIDATES:
-        keep = set(int(i) for i in np.argsort([-c.branch for c in out])[:_MAX_CANDIDATES])
+        # The longest own branches are the limbs: a clothed body's folds, straps and props end in many
+        # branches as far from the centre as a hand, each short of its own. Ranked by distance to the
+        # centre, those pushed out a hand resting on the hip (its branch 0.07-0.13 of the diameter) or
+        # a chubby head; ranked by own branch, on the broad benchmark (seed 1, 450 cases, finer grids
+        # where unsure) the confident wrong labels went 69 -> 60 with the rig rate unchanged.
+        own = tree.own_branch_lengths()
+        reach = [max(own[e] for e in c.cluster.ends) for c in out]
+        keep = set(int(i) for i in np.argsort([-r for r in reach], kind="stable")[:_MAX_CANDIDATES])
         # The head is the shortest limb: keep the thickest-tipped candidate even when its branch is short.
         headlike = [i for i in range(len(out)) if out[i].branch > 0.1 * tree.diameter]
         keep |= set(sorted(headlike, key=lambda i: -out[i].tip_thickness)[:_HEADLIKE_CANDIDATES])
@@ -602,11 +658,17 @@ class _Search:
 
         fit_factor = float(np.exp(-max(0.0, float(energy[best]) - _FIT_ENERGY_FREE) / _FIT_ENERGY_SCALE))
         confidence, runner_up = self._marginals(rows, prob, labels, side_conf, fit_factor, h, hip, chest, head_group)
-        for tag in LIMBS:
-            if tag not in self.fixed and tag != "head" and self._touches(labels, tag, hip, chest):
-                confidence[tag] *= _CONTACT_FACTOR
-            confidence[tag] = float(np.clip(confidence[tag], 0.0, 1.0))
         terms, _, _ = self.energy_terms(rows[best : best + 1])
+        doubt = {
+            "hand": max(float(terms[k][0]) for k in ("length_arm1", "length_arm2", "symmetry_arms", "arm_joins")),
+            "foot": max(float(terms[k][0]) for k in ("length_leg1", "length_leg2", "symmetry_legs")),
+        }
+        for tag in LIMBS:
+            if tag not in self.fixed and tag != "head":
+                contact = self._contact(labels, tag, hip, chest)
+                if contact == "end" or (contact == "body" and doubt[tag.rpartition("_")[2]] > _CONTACT_DOUBT):
+                    confidence[tag] *= _CONTACT_FACTOR
+            confidence[tag] = float(np.clip(confidence[tag], 0.0, 1.0))
         return LimbProposal(
             labels=labels,
             confidence=confidence,
@@ -720,22 +782,31 @@ class _Search:
         reach = np.linalg.norm(positions[ends] - positions[hip], axis=1)
         return int(ends[int(np.argmax(reach))])
 
-    def _touches(self, labels: Mapping[str, int], tag: str, hip: int, chest: int) -> bool:
-        """Whether the limb's end touches another part of the body (a hand on the hip, clasped hands).
+    def _contact(self, labels: Mapping[str, int], tag: str, hip: int, chest: int) -> str | None:
+        """What the limb's end touches: ``"end"`` (another limb's end region), ``"body"`` (the trunk or
+        the middle of a limb), or ``None``.
 
-        There the tree's cut of the contact loop may have rerouted the limb (the hand hanging from the
-        hip, the elbow left as an end) or merged two limbs, so its label is less sure.
+        At a contact the tree's cut of the loop may have rerouted the limb (the hand hanging from the
+        hip, the elbow left as an end) or merged two limbs' ends, so its label is less sure.
         """
         tree = self.tree
         g = tree.g
         end = labels[tag]
         own = tree.path(end, chest if tag.endswith("hand") else hip)
-        body = [tree.path(hip, labels[t]) for t in LIMBS if t != tag] + [tree.path(hip, chest)]
-        nodes = np.setdiff1d(np.unique(np.concatenate(body)), own)
+        paths = [tree.path(labels[t], hip) for t in LIMBS if t != tag]  # each from its end
+        in_end = [tree.arc(p) <= _CONTACT_END_SHARE * tree.diameter for p in paths]
+        trunk = tree.path(hip, chest)
+        nodes = np.concatenate([*paths, trunk])
+        at_end = np.concatenate([*in_end, np.zeros(len(trunk), dtype=bool)])
+        keep = ~np.isin(nodes, own)
+        nodes, at_end = nodes[keep], at_end[keep]
         if not len(nodes):
-            return False
+            return None
         gap = np.linalg.norm(g.positions[nodes] - g.positions[end], axis=1) - g.thickness[nodes]
-        return bool(gap.min() < _CONTACT_SHARE * tree.diameter)
+        close = gap < _CONTACT_SHARE * tree.diameter
+        if not close.any():
+            return None
+        return "end" if at_end[close].any() else "body"
 
     def _same_limb(self, hub: int) -> np.ndarray:
         """(K, K) bool: candidates whose routes to ``hub`` share much of the shorter one (a candidate with itself)."""

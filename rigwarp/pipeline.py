@@ -22,7 +22,7 @@ from .auto_limbs import (
     propose_limbs,
 )
 from .diagnose import check_usable_ends
-from .errors import InputError
+from .errors import InputError, SkeletonError
 from .extract import StageCallback, StageStartCallback, StageTimer, as_mesh, extract_skeleton, extract_skeleton_device
 from .fit import LimbPick, fit
 from .gltf import GLTF_SUFFIXES, write_gltf
@@ -129,6 +129,7 @@ def extract_labelled(
     lengths = [base] if picked else [base, *(share * base for share in FINER_VOXEL_SHARES)]
     tried: list[tuple[float, int, float | None]] = []
     first = best = None
+    unlabelled: SkeletonError | None = None
     proposals: list[LimbProposal] = []
     for attempt, length in enumerate(lengths):
         try:
@@ -152,7 +153,12 @@ def extract_labelled(
                     stacklevel=2,
                 )
             return LabelledSkeleton(geometric, nodes, None, occupancy, tried)
-        proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints)
+        try:
+            proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints)
+        except SkeletonError as error:  # fewer than five separate limbs at this size: a finer grid may part them
+            unlabelled = unlabelled or error
+            tried.append((length, len(geometric.end_nodes), None))
+            continue
         low = min(proposal.confidence.values())
         tried.append((length, len(geometric.end_nodes), low))
         proposals.append(proposal)
@@ -162,6 +168,7 @@ def extract_labelled(
             best = (geometric, occupancy, proposal)
     if best is None:
         check_usable_ends(mesh, first[0], device=device)  # raises with the ends diagnosis
+        raise unlabelled  # five ends or more, but no grid separates five limbs
     geometric, _, proposal = best
     if all(not p.looks_human for p in proposals):  # no size shows a human body plan
         error = NotHumanError(not_human_message(min(proposals, key=lambda p: p.body_energy)), proposal)

@@ -21,7 +21,7 @@ from rigwarp.auto_limbs import (
 )
 from rigwarp.errors import InputError, SkeletonError
 from rigwarp.limb_tags import LIMBS
-from rigwarp.pipeline import extract_skeleton
+from rigwarp.pipeline import extract_labelled, extract_skeleton
 from rigwarp.types import Mesh
 from scenes.mannequin import build_mannequin, load_demo_limbs
 
@@ -127,18 +127,30 @@ def test_auto_limbs_returns_confident_labels(mannequin_skeleton):
         auto_limbs(mannequin_skeleton, threshold=1.5)
 
 
-def _star_mesh(arm_count: int = 5) -> Mesh:
-    """A ball with ``arm_count`` equal capsules spread evenly in the XY plane (no body to read)."""
+def _capsule(points: np.ndarray, start: np.ndarray, end: np.ndarray, radius: float) -> np.ndarray:
+    """Signed distance [units] of ``points`` (..., 3) to the capsule from ``start`` to ``end``."""
+    axis = end - start
+    t = np.clip((points - start) @ axis / (axis @ axis), 0.0, 1.0)
+    return np.linalg.norm(points - start - t[..., None] * axis, axis=-1) - radius
+
+
+def _star_mesh(arm_count: int = 5, prongs: int = 0) -> Mesh:
+    """A ball with ``arm_count`` equal capsules spread evenly in the XY plane (no body to read); the
+    first two arms end in ``prongs`` short fingers each."""
     spacing = 0.02
-    axis = np.arange(-0.7, 0.7 + spacing, spacing)
+    axis = np.arange(-0.8, 0.8 + spacing, spacing)
     x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
     points = np.stack([x, y, z], axis=-1)
     field = np.linalg.norm(points, axis=-1) - 0.15
+    origin = np.zeros(3)
     for k in range(arm_count):
         angle = 2 * np.pi * k / arm_count + 0.3
         tip = 0.6 * np.array([np.cos(angle), np.sin(angle), 0.0])
-        t = np.clip(points @ tip / (tip @ tip), 0.0, 1.0)
-        field = np.minimum(field, np.linalg.norm(points - t[..., None] * tip, axis=-1) - 0.06)
+        field = np.minimum(field, _capsule(points, origin, tip, 0.06))
+        for j in range(prongs if k < 2 else 0):
+            spread = angle + 0.9 * (j - (prongs - 1) / 2)
+            finger = tip + 0.12 * np.array([np.cos(spread), np.sin(spread), 0.0])
+            field = np.minimum(field, _capsule(points, tip, finger, 0.03))
     wp.init()
     cpu = wp.get_device("cpu")
     with wp.ScopedDevice(cpu):
@@ -186,6 +198,17 @@ def test_too_few_ends_raise_skeleton_error():
     geometric = extract_skeleton(_star_mesh(3), device="cpu")
     with pytest.raises(SkeletonError, match="five"):
         propose_limbs(geometric)
+
+
+def test_ends_of_too_few_limbs_raise_skeleton_error():
+    """Raise SkeletonError saying so where five ends or more form fewer than five limbs (fingers)."""
+    geometric = extract_skeleton(_star_mesh(3, prongs=2), device="cpu")
+    assert len(geometric.end_nodes) >= len(LIMBS)
+    with pytest.raises(SkeletonError, match=r"form only 3 separate limb\(s\).*--voxel-size"):
+        propose_limbs(geometric)
+    # rig and inspect try the finer grids, then stop with the same reason
+    with pytest.raises(SkeletonError, match=r"separate limb"):
+        extract_labelled(_star_mesh(3, prongs=2), None, device="cpu")
 
 
 def test_characters_in_rest_and_posed(shared_data):
