@@ -51,8 +51,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from .errors import InputError, SkeletonError
 from .limb_picks import end_listing, resolve_limb_nodes
@@ -289,6 +287,10 @@ class _Tree:
     """Distances, paths and thickness of a geometric skeleton, with a few cached single-source runs."""
 
     def __init__(self, geometric: GeometricSkeleton):
+        # scipy is imported here, not with the module: `rigwarp pick`'s page process unpickles a
+        # LimbProposal and never builds a graph, and importing scipy.sparse costs it ~0.4 s.
+        from scipy.sparse import coo_matrix
+
         self.g = geometric
         n = geometric.node_count
         child = np.flatnonzero(geometric.parents >= 0)
@@ -311,6 +313,8 @@ class _Tree:
         sources = [int(s) for s in np.atleast_1d(sources)]
         missing = [s for s in sources if s not in self._dist]
         if missing:
+            from scipy.sparse.csgraph import dijkstra
+
             dist, pred = dijkstra(self.graph, directed=False, indices=missing, return_predecessors=True)
             for s, d, p in zip(missing, dist, pred, strict=True):
                 self._dist[s], self._pred[s] = d, p

@@ -410,8 +410,10 @@ def main(argv: list[str] | None = None) -> int:
 
             show_warnings_once()
             # Before anything else touches Warp: its banner and driver notes print at the first init.
-            init_warp(verbose=args.verbose)
-            if getattr(args, "strict_device", False) and args.device is not None:
+            # `pick` starts Warp in its worker process instead, once its page is served (rigwarp.pick).
+            if args.command != "pick":
+                init_warp(verbose=args.verbose)
+            if args.command != "pick" and getattr(args, "strict_device", False) and args.device is not None:
                 from .device import resolve_device
 
                 resolve_device(args.device, strict=True)

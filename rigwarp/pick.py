@@ -17,13 +17,17 @@ Three layers, so the logic is testable without a browser:
 - :class:`PickSession`: the mesh, its skeleton and proposal, point picks, the command line and the
   rig; no viser.
 - :func:`serve_pick`: the viser page bound to a session (viser is imported there only: it is the
-  optional extra ``rigwarp[ui]``).
+  optional extra ``rigwarp[ui]``). Its session's extraction, proposal and rigging run in a worker
+  process (:class:`_WorkerEngine`) that starts Warp while the page is served and the mesh sent, so
+  the page's process imports neither Warp nor scipy and the page comes up before the skeleton.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shlex
+import sys
 import threading
 import time
 import webbrowser
@@ -255,16 +259,17 @@ class PickSession:
     Args:
         args: ``rigwarp pick``'s parsed options (they carry every ``rig`` option, see :mod:`rigwarp.cli`).
         mesh: The mesh, loaded as ``rig`` would load it (``--groups`` applied).
-        on_stage: Called with (stage name, seconds) after each extraction stage.
+        on_stage: Called with (stage name, seconds) after each extraction stage run in this process.
+        engine: Where the skeleton file is read and extraction, proposal and rigging run: ``None``
+            in this process (the skeleton file is read now: a bad one fails here); the page passes its
+            worker process (:class:`_WorkerEngine`). Either gives the same results.
     """
 
-    def __init__(self, args: argparse.Namespace, mesh: Mesh, *, on_stage=None):
-        from .skeleton_io import load_skeleton
-
+    def __init__(self, args: argparse.Namespace, mesh: Mesh, *, on_stage=None, engine=None):
         self.args = args
         self.mesh = mesh
-        self.logic = load_skeleton(args.skeleton)  # a bad skeleton file fails before the page opens
         self.on_stage = on_stage
+        self.engine = _LocalEngine(args, mesh) if engine is None else engine
         self.voxel_size = float(args.voxel_size)
         self.voxel_length = args.voxel_length
         self.geometric: GeometricSkeleton | None = None
@@ -277,36 +282,25 @@ class PickSession:
         """Extract the skeleton (at ``voxel_size``, a fraction of the model's height, where given) and
         propose limbs; the state restarts from the proposal (end-node ids change with the grid).
 
-        Raises:
-            InputError, SkeletonError: As for :func:`rigwarp.pipeline.extract_skeleton`.
-        """
-        from .auto_limbs import propose_limbs
-        from .errors import SkeletonError
-        from .pipeline import extract_skeleton
+        :attr:`extract_seconds` is the time of the extraction and proposal in the engine (not of
+        waiting for a worker to start).
 
-        start = time.perf_counter()
+        Raises:
+            InputError, SkeletonError: As for :func:`rigwarp.extract.extract_skeleton` (and, with a
+                worker, for a bad skeleton file).
+        """
         if voxel_size is not None:
             if not voxel_size > 0:
                 raise InputError(f"voxel size must be positive, got {voxel_size}")
             self.voxel_size, self.voxel_length = float(voxel_size), None
-        geometric = extract_skeleton(
-            self.mesh,
-            voxel_size=self.voxel_size,
-            voxel_length=self.voxel_length,
-            max_voxels=self.args.max_voxels,
-            device=self.args.device,
-            on_stage=self.on_stage,
+        geometric, proposal, problem, seconds = self.engine.extract(
+            self.voxel_size, self.voxel_length, on_stage=self.on_stage
         )
-        proposal, problem = None, None
-        try:
-            proposal = propose_limbs(geometric, logic=self.logic)
-        except SkeletonError as exc:  # fewer than five ends: the user can still pick at a finer size
-            problem = str(exc)
         self.geometric, self.proposal, self.problem = geometric, proposal, problem
         labels = None if proposal is None else proposal.labels
         confidence = None if proposal is None else proposal.confidence
         self.state = PickState.from_proposal(geometric.end_nodes, labels, confidence)
-        self.extract_seconds = time.perf_counter() - start
+        self.extract_seconds = seconds
 
     def select_point(self, point: Sequence[float]) -> int:
         """Select the end node of the limb a point on the mesh lies on (by region, through the body).
@@ -372,24 +366,224 @@ class PickSession:
 
     def rig(self, *, on_stage=None):
         """Rig with the assignments as ``rigwarp rig`` would with :meth:`rig_argv` (its own parser and
-        :func:`rigwarp.cli.rig_keywords`), writing :attr:`output`.
+        :func:`rigwarp.cli.rig_keywords`), writing :attr:`output`, in the session's engine.
 
         Returns:
             The :class:`rigwarp.pipeline.RigResult`.
         """
-        from .cli_args import build_parser, rig_keywords
-        from .limb_args import parse_limbs
-        from .pipeline import rig_to_usd
+        return self.engine.rig(self.rig_argv(), on_stage=on_stage)
 
-        args = build_parser().parse_args(self.rig_argv())
-        return rig_to_usd(
-            self.mesh,
-            args.skeleton,
-            args.output,
-            limbs=parse_limbs(args.limbs),
-            **rig_keywords(args),
-            on_stage=on_stage,
+
+def _extract(mesh: Mesh, logic, args: argparse.Namespace, voxel_size: float, voxel_length, on_stage):
+    """The geometric skeleton of ``mesh`` with ``args``' grid options, the automatic proposal for
+    ``logic`` (``None`` with the reason where it cannot be made), and their time [s]."""
+    from .auto_limbs import propose_limbs
+    from .errors import SkeletonError
+    from .extract import extract_skeleton
+
+    start = time.perf_counter()
+    geometric = extract_skeleton(
+        mesh,
+        voxel_size=voxel_size,
+        voxel_length=voxel_length,
+        max_voxels=args.max_voxels,
+        device=args.device,
+        on_stage=on_stage,
+    )
+    proposal, problem = None, None
+    try:
+        proposal = propose_limbs(geometric, logic=logic)
+    except SkeletonError as exc:  # fewer than five ends: the user can still pick at a finer size
+        problem = str(exc)
+    return geometric, proposal, problem, time.perf_counter() - start
+
+
+def _rig_from_argv(mesh: Mesh, argv: list[str], on_stage):
+    """What ``rigwarp rig ARGV`` runs, on the mesh already read: ``rig``'s parser, then
+    :func:`rigwarp.pipeline.rig_to_usd` with :func:`rigwarp.cli_args.rig_keywords`."""
+    from .cli_args import build_parser, rig_keywords
+    from .limb_args import parse_limbs
+    from .pipeline import rig_to_usd
+
+    args = build_parser().parse_args(argv)
+    return rig_to_usd(
+        mesh,
+        args.skeleton,
+        args.output,
+        limbs=parse_limbs(args.limbs),
+        **rig_keywords(args),
+        on_stage=on_stage,
+    )
+
+
+class _LocalEngine:
+    """Extraction, proposal and rigging in the calling thread (:class:`PickSession`'s default)."""
+
+    def __init__(self, args: argparse.Namespace, mesh: Mesh):
+        from .skeleton_io import load_skeleton
+
+        self.args, self.mesh = args, mesh
+        self.logic = load_skeleton(args.skeleton)
+
+    def extract(self, voxel_size: float, voxel_length, *, on_stage=None):
+        return _extract(self.mesh, self.logic, self.args, voxel_size, voxel_length, on_stage)
+
+    def rig(self, argv: list[str], *, on_stage=None):
+        return _rig_from_argv(self.mesh, argv, on_stage)
+
+    def close(self) -> None:
+        pass
+
+
+def _start_method() -> str:
+    """``fork`` on Linux while this process has one thread (and so, here, has not touched Warp or a
+    GPU): the worker then starts without a fresh interpreter, numpy and rigwarp (~0.3 s). ``spawn``
+    elsewhere: macOS's system libraries and Windows do not survive a fork."""
+    return "fork" if sys.platform.startswith("linux") and threading.active_count() == 1 else "spawn"
+
+
+class _WorkerEngine:
+    """Extraction and rigging in a worker process that owns Warp; the page's process never imports it.
+
+    Why a process and not a thread: importing Warp and scipy, reading the skeleton file and Warp's
+    kernel hashing are Python that holds the GIL (~2.5 s of CPU before the first extraction of the
+    27K-triangle MakeHuman body); on a thread they would take turns with viser's start and the
+    mesh's sending, in a process they run on another core while the page is served. Re-extraction
+    and the Rig button run there too, with Warp warm, so the page's process imports neither Warp
+    nor scipy. The worker computes exactly what :class:`_LocalEngine` does, on a pickled copy of
+    the mesh (the same arrays); its stage lines go to the same stderr.
+
+    Protocol (one request, one reply, in order): ``("mesh", Mesh)`` (no reply), ``("extract",
+    voxel_size, voxel_length)`` -> ``(GeometricSkeleton, LimbProposal | None, problem, seconds)``,
+    ``("rig", argv)`` -> RigResult, ``("quit",)``. A :class:`RigwarpError` in the worker (a bad
+    skeleton file among them) is raised again here, with its message.
+    """
+
+    def __init__(self, args: argparse.Namespace, say):
+        import multiprocessing
+
+        context = multiprocessing.get_context(_start_method())
+        self._conn, child = context.Pipe()
+        self._process = context.Process(
+            target=_worker_main, args=(child, self._conn, args, say), name="rigwarp pick worker", daemon=True
         )
+        self._process.start()
+        child.close()
+        self._pending: tuple | None = None  # the extraction asked for and not yet received
+
+    def send_mesh(self, mesh: Mesh) -> None:
+        self._conn.send(("mesh", mesh))
+
+    def prefetch(self, voxel_size: float, voxel_length) -> None:
+        """Ask for an extraction now; :meth:`extract` with the same sizes receives it."""
+        if self._pending is None:
+            self._pending = ("extract", voxel_size, voxel_length)
+            self._conn.send(self._pending)
+
+    def extract(self, voxel_size: float, voxel_length, *, on_stage=None):
+        request = ("extract", voxel_size, voxel_length)
+        if self._pending is not None and self._pending != request:
+            self._pending = None
+            with contextlib.suppress(RigwarpError):
+                self._receive()  # an extraction nobody waits for any more
+        if self._pending is None:
+            self._conn.send(request)
+        self._pending = None
+        return self._receive()
+
+    def rig(self, argv: list[str], *, on_stage=None):
+        if self._pending is not None:
+            self.extract(*self._pending[1:])
+        self._conn.send(("rig", list(argv)))
+        return self._receive()
+
+    def _receive(self):
+        try:
+            status, value = self._conn.recv()
+        except (EOFError, OSError):
+            self._process.join(1.0)
+            raise RuntimeError(f"rigwarp pick's worker process stopped (exit code {self._process.exitcode})") from None
+        if status == "error":
+            raise value
+        if status == "crash":
+            raise RuntimeError(f"rigwarp pick's worker process failed:\n{value}")
+        return value
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            self._conn.send(("quit",))
+        # A worker still starting Warp (the page stopped on a bad mesh, say) reads the quit only
+        # after its imports; it holds nothing worth waiting for.
+        self._process.join(1.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(5.0)
+        self._conn.close()
+
+
+def _worker_main(conn, parent_end, args: argparse.Namespace, say) -> None:
+    """The worker process of :class:`_WorkerEngine`: starts Warp, then answers requests until
+    ``quit`` or until the page's process is gone (its end of the pipe closes)."""
+    import queue
+    import traceback
+    import warnings
+
+    parent_end.close()  # a forked worker holds a copy; the page's end must close when that process ends
+    # Requests are read as they come, on a thread: the page's process must not wait on a full pipe
+    # (the mesh is ~2 MB) while this one starts Warp.
+    requests: queue.Queue = queue.Queue()
+
+    def read() -> None:
+        while True:
+            try:
+                requests.put(conn.recv())
+            except (EOFError, OSError):  # the page's process is gone
+                requests.put(("quit",))
+                return
+
+    threading.Thread(target=read, name="rigwarp pick requests", daemon=True).start()
+    try:
+        with warnings.catch_warnings():
+            from .console import init_warp, show_warnings_once
+
+            show_warnings_once()
+            failure = None
+            try:
+                init_warp(verbose=args.verbose)
+                if getattr(args, "strict_device", False) and args.device is not None:
+                    from .device import resolve_device
+
+                    resolve_device(args.device, strict=True)
+                # Everything the first extraction needs, before the mesh arrives: Warp's kernels, scipy.
+                from . import auto_limbs, extract  # noqa: F401
+                from .skeleton_io import load_skeleton
+
+                logic = load_skeleton(args.skeleton)
+            except RigwarpError as exc:
+                failure = exc
+            mesh = None
+            while True:
+                request = requests.get()
+                kind = request[0]
+                if kind == "quit":
+                    return
+                if kind == "mesh":
+                    mesh = request[1]
+                    continue
+                try:
+                    if failure is not None:
+                        raise failure
+                    if kind == "extract":
+                        reply = ("ok", _extract(mesh, logic, args, request[1], request[2], say.stage))
+                    else:
+                        reply = ("ok", _rig_from_argv(mesh, request[1], say.stage))
+                except RigwarpError as exc:
+                    reply = ("error", exc)
+                except Exception:
+                    reply = ("crash", traceback.format_exc())
+                conn.send(reply)
+    except KeyboardInterrupt:  # Ctrl+C reaches the whole process group; the page's process reports it
+        return
 
 
 # --------------------------------------------------------------------------------------------------
@@ -714,8 +908,26 @@ class _Page:
                 bone.wxyz, bone.position = wxyz[j], translations[j]
 
 
+def _require_viser() -> None:
+    """Fail with the install line where viser is missing, before anything else starts."""
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec("viser") is not None
+    except (ImportError, ValueError):  # ValueError: sys.modules holds None for it (as where blocked)
+        found = False
+    if not found:
+        raise InputError(_UI_MISSING)
+
+
 def serve_pick(args: argparse.Namespace, say: Callable, *, ready: Callable[[object], None] | None = None) -> int:
     """Serve the picking page for ``args`` (``rigwarp pick``'s options) until interrupted.
+
+    The page comes first, Warp after: a worker process (:class:`_WorkerEngine`) starts Warp and
+    scipy and reads the skeleton file while this one imports viser, serves the page, reads the mesh
+    and sends it to the page and the worker; the worker extracts the skeleton and proposes the
+    limbs, and this process sends them to the page. Each step's time since the call is printed
+    (``page served``, ``mesh on the page``, ``first view ready``).
 
     Args:
         args: As parsed by :func:`rigwarp.cli.build_parser` for ``pick``.
@@ -724,37 +936,47 @@ def serve_pick(args: argparse.Namespace, say: Callable, *, ready: Callable[[obje
             serves forever.
 
     Raises:
-        InputError: If viser is not installed, or for a bad mesh, skeleton or port.
+        InputError: If viser is not installed, or for a bad mesh, skeleton or port (the page may
+            have been up for a moment: it stops).
     """
     start = time.perf_counter()
+    _require_viser()
+    engine = _WorkerEngine(args, say)  # from here Warp starts on the other core
+    server = None
     try:
         import viser
-    except ImportError:
-        raise InputError(_UI_MISSING) from None
-    from .mesh_io import load_mesh
 
-    mesh = load_mesh(args.mesh, groups=args.groups, exclude_groups=args.exclude_groups)
-    session = PickSession(args, mesh, on_stage=say.stage)
-    try:
-        server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
-    except OSError as exc:
-        raise InputError(f"cannot serve on {args.host}:{args.port} ({exc.strerror}); choose another --port") from None
-    url = f"http://{args.host}:{server.get_port()}"
-    page = _Page(server, session, say)
-    page.show_mesh()  # the mesh is on the page while the skeleton is extracted
-    say(f"serving {url} (Ctrl+C stops)")
-    if not args.no_browser:
-        webbrowser.open(url)
-    with page.lock:
-        session.extract()
-        page.show_skeleton()
-        page._say(page.ready_text())
-    say(f"  first view ready {time.perf_counter() - start:.2f} s after start ({len(mesh.faces)} triangles)")
-    if ready is not None:
-        ready(page)
-        return 0
-    try:
+        from .mesh_io import load_mesh
+
+        try:
+            server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+        except OSError as exc:
+            raise InputError(
+                f"cannot serve on {args.host}:{args.port} ({exc.strerror}); choose another --port"
+            ) from None
+        url = f"http://{args.host}:{server.get_port()}"
+        say(f"serving {url} (Ctrl+C stops)")
+        say(f"  page served {time.perf_counter() - start:.2f} s after start")
+        if not args.no_browser:
+            webbrowser.open(url)  # the browser loads viser's client while the mesh is read
+        mesh = load_mesh(args.mesh, groups=args.groups, exclude_groups=args.exclude_groups)
+        engine.send_mesh(mesh)
+        engine.prefetch(float(args.voxel_size), args.voxel_length)
+        session = PickSession(args, mesh, on_stage=say.stage, engine=engine)
+        page = _Page(server, session, say)
+        page.show_mesh()
+        say(f"  mesh on the page {time.perf_counter() - start:.2f} s after start ({len(mesh.faces)} triangles)")
+        with page.lock:
+            session.extract()  # the worker's: the skeleton file is read there
+            page.show_skeleton()
+            page._say(page.ready_text())
+        say(f"  first view ready {time.perf_counter() - start:.2f} s after start (extracted in the worker)")
+        if ready is not None:
+            ready(page)
+            return 0
         while True:
             time.sleep(1.0)
     finally:
-        server.stop()
+        if server is not None:
+            server.stop()
+        engine.close()

@@ -9,7 +9,9 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+# scipy's Rotation is imported where it is used: rigwarp.types imports this module, and importing
+# scipy.spatial costs ~0.8 s, which reading a mesh (and `rigwarp pick`'s first view of it) need not pay.
 
 __all__ = [
     "align_directions",
@@ -77,6 +79,8 @@ def decompose(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 def quaternions(rotations: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4), ``(x, y, z, w)``, of rotation matrices (..., 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
     rotations = np.asarray(rotations, dtype=np.float64)
     flat = rotations.reshape(-1, 3, 3)
     return Rotation.from_matrix(flat).as_quat().reshape(*rotations.shape[:-2], 4)
@@ -89,6 +93,8 @@ def align_directions(targets: np.ndarray, sources: np.ndarray, weights: np.ndarr
     the unit directions. Zero-length vectors are ignored; with none left the identity is returned.
     A pair of opposite directions has no unique shortest arc: scipy then picks one.
     """
+    from scipy.spatial.transform import Rotation
+
     targets = np.atleast_2d(np.asarray(targets, dtype=np.float64))
     sources = np.atleast_2d(np.asarray(sources, dtype=np.float64))
     t_len = np.linalg.norm(targets, axis=1)

@@ -194,6 +194,69 @@ def test_session_rig_writes_what_rig_writes(mannequin_file, tmp_path):
     assert result.path.read_bytes() == (tmp_path / "rig.usda").read_bytes()
 
 
+def _worker_session(path: Path, *extra: str) -> PickSession:
+    """A session whose extraction, proposal and rig run in the page's worker process."""
+    from rigwarp.cli import _Printer
+    from rigwarp.mesh_io import load_mesh
+    from rigwarp.pick import _WorkerEngine
+    from rigwarp.scenes.mannequin import DEMO_BVH_PATH
+
+    args = build_parser().parse_args(["pick", str(path), "--skeleton", str(DEMO_BVH_PATH), "--device", "cpu", *extra])
+    mesh = load_mesh(path)
+    engine = _WorkerEngine(args, _Printer(True))
+    engine.send_mesh(mesh)
+    return PickSession(args, mesh, engine=engine)
+
+
+def test_worker_extracts_proposes_and_rigs_as_in_process(mannequin_file, tmp_path):
+    """Give, from the worker process, the same skeleton, proposal and rig file (byte for byte) as in process."""
+    local = _session(mannequin_file, "-o", str(tmp_path / "local" / "rig.usda"), "--frames", "0:3")
+    worker = _worker_session(mannequin_file, "-o", str(tmp_path / "worker" / "rig.usda"), "--frames", "0:3")
+    try:
+        worker.engine.prefetch(worker.voxel_size, worker.voxel_length)  # as the page asks, then receives
+        worker.extract()
+        for name in ("positions", "parents", "kinds", "end_nodes"):
+            np.testing.assert_array_equal(getattr(worker.geometric, name), getattr(local.geometric, name))
+        assert worker.geometric.root == local.geometric.root
+        assert worker.proposal.labels == local.proposal.labels
+        assert worker.proposal.confidence == local.proposal.confidence
+        assert worker.state.limbs() == local.state.limbs()
+        # A re-extraction at another size, as the slider asks: the same as in process too.
+        worker.extract(0.01)
+        local.extract(0.01)
+        np.testing.assert_array_equal(worker.geometric.positions, local.geometric.positions)
+        assert worker.proposal.labels == local.proposal.labels
+        (tmp_path / "local").mkdir()
+        (tmp_path / "worker").mkdir()
+        results = [local.rig(), worker.rig()]
+    finally:
+        worker.engine.close()
+    assert results[0].path.read_bytes() == results[1].path.read_bytes()
+    assert not worker.engine._process.is_alive()
+
+
+def test_worker_reports_a_bad_skeleton_file_as_one_line(mannequin_file, tmp_path):
+    """Raise the worker's InputError for a bad skeleton file here, with its message, and stop the worker."""
+    from rigwarp.cli import _Printer
+    from rigwarp.mesh_io import load_mesh
+    from rigwarp.pick import _WorkerEngine
+
+    bad = tmp_path / "broken.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n")
+    args = build_parser().parse_args(["pick", str(mannequin_file), "--skeleton", str(bad), "--device", "cpu"])
+    mesh = load_mesh(mannequin_file)
+    engine = _WorkerEngine(args, _Printer(True))
+    try:
+        engine.send_mesh(mesh)
+        session = PickSession(args, mesh, engine=engine)
+        with pytest.raises(InputError, match=r"broken\.bvh") as raised:
+            session.extract()
+        assert "\n" not in str(raised.value)
+    finally:
+        engine.close()
+    assert not engine._process.is_alive()
+
+
 # --------------------------------------------------------------------------------------------------
 # The command line: lazy viser, one-line error without it
 # --------------------------------------------------------------------------------------------------
