@@ -12,7 +12,9 @@ How, in the order :func:`propose_limbs` runs it:
    candidate limb, represented by its end farthest (straight-line) from a point up the limb: the
    middle finger, the toe, the crown. The others are the cluster's *spurs*.
 2. **Structural score of every assignment.** For each choice of a head, an unordered pair of hands
-   and an unordered pair of feet among the candidates (the most promising :data:`_MAX_CANDIDATES`),
+   and an unordered pair of feet among the candidates (the :data:`_MAX_CANDIDATES` with the longest
+   own branches: from the end up to where a longer branch joins, so a limb keeps its whole length
+   and a fold of a skirt its few voxels; plus the thickest-tipped, for a short head),
    the hip is the tree median of the feet and the head, the chest the higher of the two points where
    the hands' paths join the hip -> head path (an arm resting on the body may be rerouted through the
    contact and join lower, down to the hip; a leg taken for an arm joins at the hip, leaving no spine),
@@ -468,7 +470,9 @@ def _candidates(tree: _Tree, clusters: list[_Cluster], fixed: dict[str, int]) ->
         # branches as far from the centre as a hand, each short of its own. Ranked by distance to the
         # centre, those pushed out a hand resting on the hip (its branch 0.07-0.13 of the diameter) or
         # a chubby head; ranked by own branch, on the broad benchmark (seed 1, 450 cases, finer grids
-        # where unsure) the confident wrong labels went 69 -> 60 with the rig rate unchanged.
+        # where unsure) the confident wrong labels went 69 -> 60 with the rig rate unchanged. With the
+        # contact rule below, on seed 2 (450 other cases): all five right 328 -> 340, confident wrong
+        # labels 57 -> 40.
         own = tree.own_branch_lengths()
         reach = [max(own[e] for e in c.cluster.ends) for c in out]
         keep = set(int(i) for i in np.argsort([-r for r in reach], kind="stable")[:_MAX_CANDIDATES])
