@@ -15,7 +15,9 @@ command was started:
 Nothing is drawn: headless Chromium's software WebGL adds its own seconds (see the README). Median
 and all runs are printed, with the load average before the first run.
 
-    python benchmarks/bench_pick.py [--mesh MESH] [--skeleton BVH] [--runs 3] [--device cpu]
+    python benchmarks/bench_pick.py [--mesh MESH] [--skeleton BVH] [--runs 3] [--device cpu] [--write]
+
+``--write`` regenerates the ``pick`` section of BENCHMARKS.md (medians, every run, the load).
 """
 
 from __future__ import annotations
@@ -139,19 +141,60 @@ def main() -> int:
     parser.add_argument("--skeleton", type=Path, default=_DATA / "bvh" / "cmu" / "01_01.bvh")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--write", action="store_true", help="regenerate the pick section of BENCHMARKS.md")
     args = parser.parse_args()
     if not args.mesh.is_file() or not args.skeleton.is_file():
         print(f"skipped: {args.mesh} or {args.skeleton} absent", file=sys.stderr)
         return 0
-    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    load_before = os.getloadavg()
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in load_before)}")
     runs = []
     for i in range(args.runs):
         times = run_once(args.mesh, args.skeleton, args.device)
         runs.append(times)
         print(f"run {i + 1}: " + "  ".join(f"{k} {times[k]:.2f} s" for k in _EVENTS))
     print("median: " + "  ".join(f"{k} {statistics.median(r[k] for r in runs):.2f} s" for k in _EVENTS))
-    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    load_after = os.getloadavg()
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in load_after)}")
+    if args.write:
+        _write_section(args, runs, load_before[0], load_after[0])
     return 0
+
+
+def _write_section(args, runs: list[dict[str, float]], load_before: float, load_after: float) -> None:
+    """The ``pick`` section of BENCHMARKS.md: the median of every event, then each run."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.report import machine_description, markdown_table, update_section
+
+    words = {
+        "http": "page answers HTTP",
+        "mesh": "mesh on the page",
+        "skeleton": "first end-node sphere",
+        "ready": "skeleton and proposal (`Ready:`)",
+        "reextract": "re-extraction at a new voxel size",
+    }
+    median = {k: statistics.median(r[k] for r in runs) for k in _EVENTS}
+    summary = (
+        f"- `rigwarp pick {args.mesh.name} --skeleton {args.skeleton.name}`, median of {len(runs)}: page "
+        f"{median['http']:.2f} s, mesh {median['mesh']:.2f} s, skeleton and proposal {median['ready']:.2f} s "
+        f"after the command (aim 3 s); re-extraction {median['reextract']:.2f} s (aim 2 s)"
+    )
+    rows = [[words[k], f"{median[k]:.2f}", *(f"{r[k]:.2f}" for r in runs)] for k in _EVENTS]
+    header = ["after the command [s]", "median", *(f"run {i + 1}" for i in range(len(runs)))]
+    markdown = "\n".join(
+        [
+            "## Picking page start-up (`python benchmarks/bench_pick.py --write`)",
+            "",
+            summary,
+            "",
+            f"{machine_description(args.device)}. Load average {load_before:.2f} before, {load_after:.2f} after. "
+            "Timed from a client of the page (HTTP, then viser's websocket: the messages a browser gets); "
+            "nothing is drawn (a browser's WebGL adds its own time).",
+            "",
+            markdown_table(header, rows),
+        ]
+    )
+    update_section("pick", markdown)
 
 
 if __name__ == "__main__":
