@@ -154,27 +154,35 @@ def hand_tree(
 
     axis = end - wrist
     axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
-    vertices = mesh.vertices
+    offsets = mesh.vertices - wrist
     # The plane lies one wrist radius behind the fitted wrist: the fit may put the wrist a little
     # distal, and a plane through it would cut the thumb's base off the hand.
-    near = (np.linalg.norm(vertices - wrist, axis=1) < reach) & ((vertices - wrist) @ axis > -behind)
+    near = (np.linalg.norm(offsets, axis=1) < reach) & (offsets @ axis > -behind)
+    vertices = mesh.vertices
     if not near.any():
         return None
     lo = vertices[near].min(axis=0) - 2.0 * voxel_length
     hi = vertices[near].max(axis=0) + 2.0 * voxel_length
     occupancy = box_solid(mesh, lo, hi, voxel_length, face_bounds=face_bounds, device=device).occupancy
     shape = occupancy.shape
-    # Voxel centres relative to the wrist, one array per axis, broadcast (no (N, 3) array of centres).
+    # The cut and the component are decided on the object voxels only (about a tenth of the box):
+    # voxel centres relative to the wrist, one array per axis, gathered per voxel, so every test is
+    # the same floating-point expression as over the whole box.
+    i, j, k = np.nonzero(occupancy)
     x, y, z = (lo[a] - wrist[a] + (np.arange(shape[a]) + 0.5) * voxel_length for a in range(3))
-    x, y, z = x[:, None, None], y[None, :, None], z[None, None, :]
-    cut = (x * axis[0] + y * axis[1] + z * axis[2] < -behind) | (x * x + y * y + z * z > reach * reach)
-    occupancy[cut] = 0
-    labels, count = ndimage.label(occupancy, structure=np.ones((3, 3, 3)))
-    if count == 0:
+    x, y, z = x[i], y[j], z[k]
+    kept = ~((x * axis[0] + y * axis[1] + z * axis[2] < -behind) | (x * x + y * y + z * z > reach * reach))
+    solid_voxels = np.stack([i[kept], j[kept], k[kept]], axis=1)  # C order, as np.argwhere
+    if len(solid_voxels) == 0:
         return None
-    solid_voxels = np.argwhere(labels > 0)
     at_end = solid_voxels[np.argmin(np.linalg.norm(lo + (solid_voxels + 0.5) * voxel_length - end, axis=1))]
-    occupancy = (labels == labels[tuple(at_end)]).astype(np.uint8)
+    # The 26-component holding the hand end, labelled within the kept voxels' bounding box only.
+    low, high = solid_voxels.min(axis=0), solid_voxels.max(axis=0) + 1
+    kept_box = np.zeros(tuple(high - low), dtype=np.uint8)
+    kept_box[tuple((solid_voxels - low).T)] = 1
+    labels, _ = ndimage.label(kept_box, structure=np.ones((3, 3, 3)))
+    occupancy = np.zeros(shape, dtype=np.uint8)
+    occupancy[low[0] : high[0], low[1] : high[1], low[2] : high[2]] = labels == labels[tuple(at_end - low)]
     solid = VoxelGrid(occupancy, lo, voxel_length)
     curve = thin_voxels(solid, device=device)
     if int(curve.occupancy.sum()) < 2:
@@ -189,12 +197,13 @@ def hand_tree(
     )
     if len(tips) == 0:
         return None
-    paths = [set(geometric.path(int(t), wrist_node).tolist()) for t in tips]
-    bases = []
-    for i, tip in enumerate(tips):
-        path = geometric.path(int(tip), wrist_node)
-        others = set().union(*(p for k, p in enumerate(paths) if k != i)) if len(tips) > 1 else {wrist_node}
-        bases.append(int(next(n for n in path if n in others)))
+    # A tip's base is the first node of its path (tip -> wrist node) that another tip's path holds:
+    # every path ends at the wrist node, so one there is always found (a lone tip's base is the wrist node).
+    paths = [geometric.path(int(t), wrist_node) for t in tips]
+    on_paths = np.bincount(np.concatenate(paths), minlength=len(geometric.positions))
+    if len(tips) == 1:
+        on_paths[wrist_node] = 2
+    bases = [int(p[np.argmax(on_paths[p] >= 2)]) for p in paths]
     return HandTree(geometric, wrist_node, tips, np.array(bases, dtype=np.int64))
 
 
@@ -234,10 +243,17 @@ def box_solid(
     vertices, faces = mesh.vertices, mesh.faces
     corners_low, corners_high = face_columns(mesh) if face_bounds is None else face_bounds
     # Only triangles over the box's (x, y) columns can cross them (the fill runs along +z).
-    box_faces = faces[np.all((corners_high >= lo[:2]) & (corners_low <= hi[:2]), axis=1)]
+    over = (corners_high[:, 0] >= lo[0]) & (corners_high[:, 1] >= lo[1])
+    over &= (corners_low[:, 0] <= hi[0]) & (corners_low[:, 1] <= hi[1])
+    box_faces = faces[over]
     device = wp.get_device(device)
-    used, local_faces = np.unique(box_faces, return_inverse=True)
-    local_faces = local_faces.reshape(-1, 3)
+    # The used vertices, ascending, and the faces renumbered onto them (np.unique's answer, by a
+    # mask over the vertices instead of a sort of the corners).
+    taken = np.zeros(len(vertices), dtype=bool)
+    taken[box_faces] = True
+    used = np.flatnonzero(taken)
+    renumber = np.cumsum(taken) - 1
+    local_faces = renumber[box_faces]
     local_vertices = vertices[used]
     wp_vertices = wp.array(local_vertices, dtype=wp.vec3d, device=device)
     wp_faces = wp.array(local_faces.astype(np.int32), dtype=wp.vec3i, device=device)
@@ -280,7 +296,7 @@ def move_limb_ends_inside(
     if face_bounds is None:
         face_bounds = face_columns(mesh)
     for top in tags.joints.values():
-        joints = [j for j in range(top + 1, logic.joint_count) if _below(logic.parents, j, top)]
+        joints = (np.flatnonzero(_subtree(logic.parents, top)[top + 1 :]) + top + 1).tolist()
         if not joints or np.isnan(positions[[top, *joints]]).any():
             continue
         points = positions[[top, *joints]]
@@ -386,8 +402,10 @@ def fit_hands(
 
 def _outward(mesh: Mesh) -> Mesh:
     """``mesh``, or a copy wound the other way where its signed volume is negative (the fill needs outward faces)."""
-    corners = mesh.vertices[mesh.faces] - mesh.vertices.mean(axis=0)
-    volume = float(np.einsum("fi,fi->f", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])).sum())
+    # Per coordinate, (F,) gathers only: no (F, 3, 3) temporaries (only the volume's sign is used).
+    centred = mesh.vertices - mesh.vertices.mean(axis=0)
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (centred[mesh.faces[:, k]].T for k in range(3))
+    volume = float((ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)).sum())
     if volume >= 0:
         return mesh
     return Mesh(
@@ -516,17 +534,27 @@ def _carried_inside(positions, parents, hand, joints, solid: SolidDistance) -> N
             moved = pull_inside(positions[joint], positions[parent], solid)
             shift = moved - positions[joint]
             positions[joint] = moved
+            below = _subtree(parents, joint)
             for k in joints:  # descendants follow
-                if k > joint and _below(parents, k, joint):
+                if k > joint and below[k]:
                     positions[k] += shift
 
 
-def _below(parents: np.ndarray, joint: int, ancestor: int) -> bool:
-    while joint >= 0:
-        if joint == ancestor:
-            return True
-        joint = int(parents[joint])
-    return False
+def _subtree(parents: np.ndarray, top: int) -> np.ndarray:
+    """Which joints are ``top`` or below it, (J,) bool: one pass, parents before children."""
+    below = [False] * len(parents)
+    below[top] = True
+    for j, parent in enumerate(parents[top + 1 :].tolist(), start=top + 1):
+        below[j] = parent >= 0 and below[parent]
+    return np.array(below, dtype=bool)
+
+
+def _children_lists(parents: np.ndarray) -> list[np.ndarray]:
+    """Each joint's children, ascending (:meth:`LogicSkeleton.children` of every joint at once)."""
+    order = np.argsort(parents, kind="stable")
+    counts = np.bincount(parents[parents >= 0], minlength=len(parents))
+    starts = np.concatenate([[0], np.cumsum(counts)]) + int(np.sum(parents < 0))
+    return [order[starts[j] : starts[j + 1]] for j in range(len(parents))]
 
 
 def _orient_hand(logic, rest, positions, rotations, hand: int, scale: float) -> None:
@@ -536,10 +564,9 @@ def _orient_hand(logic, rest, positions, rotations, hand: int, scale: float) -> 
     fitted ones, one with a child its parent's plus the shortest arc, a leaf its parent's.
     """
     parents = logic.parents
-    for j in range(hand, logic.joint_count):
-        if j != hand and not _below(parents, j, hand):
-            continue
-        kids = logic.children(j)
+    children = _children_lists(parents)
+    for j in np.flatnonzero(_subtree(parents, hand)).tolist():
+        kids = children[j]
         inherited = rotations[parents[j]] if parents[j] >= 0 else rotations[j]
         if len(kids) == 0:
             rotations[j] = inherited
