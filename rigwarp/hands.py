@@ -208,11 +208,13 @@ def hand_tree(
 
 
 def face_columns(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
-    """Each triangle's (x, y) bounds [mesh units]: lows (F, 2) and highs (F, 2), for :func:`box_solid`."""
-    # Three (F, 2) gathers and elementwise min/max: the same values as reducing an (F, 3, 2) gather
+    """Each triangle's bounds [mesh units]: lows (F, 3) and highs (F, 3), for :func:`box_solid`.
+
+    The (x, y) bounds pick the triangles over a box's columns, the lowest z drops those above the box.
+    """
+    # Three (F, 3) gathers and elementwise min/max: the same values as reducing an (F, 3, 3) gather
     # over its middle axis, several times faster on a million triangles.
-    xy = np.ascontiguousarray(mesh.vertices[:, :2])
-    a, b, c = (xy[mesh.faces[:, k]] for k in range(3))
+    a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
     return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
 
 
@@ -245,6 +247,10 @@ def box_solid(
     # Only triangles over the box's (x, y) columns can cross them (the fill runs along +z).
     over = (corners_high[:, 0] >= lo[0]) & (corners_high[:, 1] >= lo[1])
     over &= (corners_low[:, 0] <= hi[0]) & (corners_low[:, 1] <= hi[1])
+    # Only triangles reaching down into the box can cross its columns' voxels: a crossing above
+    # the box's top voxel is never counted (:func:`rigwarp.kernels.voxelize.scatter_crossings_kernel`);
+    # one voxel of margin over that exact bound keeps the crossings the same under round-off.
+    over &= corners_low[:, 2] <= lo[2] + (shape[2] + 1) * voxel_length
     box_faces = faces[over]
     device = wp.get_device(device)
     # The used vertices, ascending, and the faces renumbered onto them (np.unique's answer, by a
