@@ -154,35 +154,27 @@ def hand_tree(
 
     axis = end - wrist
     axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
-    offsets = mesh.vertices - wrist
+    vertices = mesh.vertices
+    offsets = vertices - wrist
     # The plane lies one wrist radius behind the fitted wrist: the fit may put the wrist a little
     # distal, and a plane through it would cut the thumb's base off the hand.
     near = (np.linalg.norm(offsets, axis=1) < reach) & (offsets @ axis > -behind)
-    vertices = mesh.vertices
     if not near.any():
         return None
     lo = vertices[near].min(axis=0) - 2.0 * voxel_length
     hi = vertices[near].max(axis=0) + 2.0 * voxel_length
     occupancy = box_solid(mesh, lo, hi, voxel_length, face_bounds=face_bounds, device=device).occupancy
     shape = occupancy.shape
-    # The cut and the component are decided on the object voxels only (about a tenth of the box):
-    # voxel centres relative to the wrist, one array per axis, gathered per voxel, so every test is
-    # the same floating-point expression as over the whole box.
-    i, j, k = np.nonzero(occupancy)
+    # Voxel centres relative to the wrist, one array per axis, broadcast (no (N, 3) array of centres).
     x, y, z = (lo[a] - wrist[a] + (np.arange(shape[a]) + 0.5) * voxel_length for a in range(3))
-    x, y, z = x[i], y[j], z[k]
-    kept = ~((x * axis[0] + y * axis[1] + z * axis[2] < -behind) | (x * x + y * y + z * z > reach * reach))
-    solid_voxels = np.stack([i[kept], j[kept], k[kept]], axis=1)  # C order, as np.argwhere
-    if len(solid_voxels) == 0:
+    x, y, z = x[:, None, None], y[None, :, None], z[None, None, :]
+    cut = (x * axis[0] + y * axis[1] + z * axis[2] < -behind) | (x * x + y * y + z * z > reach * reach)
+    occupancy[cut] = 0
+    labels, count = ndimage.label(occupancy, structure=np.ones((3, 3, 3)))
+    if count == 0:
         return None
-    at_end = solid_voxels[np.argmin(np.linalg.norm(lo + (solid_voxels + 0.5) * voxel_length - end, axis=1))]
-    # The 26-component holding the hand end, labelled within the kept voxels' bounding box only.
-    low, high = solid_voxels.min(axis=0), solid_voxels.max(axis=0) + 1
-    kept_box = np.zeros(tuple(high - low), dtype=np.uint8)
-    kept_box[tuple((solid_voxels - low).T)] = 1
-    labels, _ = ndimage.label(kept_box, structure=np.ones((3, 3, 3)))
-    occupancy = np.zeros(shape, dtype=np.uint8)
-    occupancy[low[0] : high[0], low[1] : high[1], low[2] : high[2]] = labels == labels[tuple(at_end - low)]
+    at_end = _nearest_voxel(occupancy, lo, voxel_length, end)  # the labelled voxels are the object voxels
+    occupancy = (labels == labels[tuple(at_end)]).astype(np.uint8)
     solid = VoxelGrid(occupancy, lo, voxel_length)
     curve = thin_voxels(solid, device=device)
     if int(curve.occupancy.sum()) < 2:
@@ -205,6 +197,33 @@ def hand_tree(
         on_paths[wrist_node] = 2
     bases = [int(p[np.argmax(on_paths[p] >= 2)]) for p in paths]
     return HandTree(geometric, wrist_node, tips, np.array(bases, dtype=np.int64))
+
+
+def _nearest_voxel(mask: np.ndarray, lo: np.ndarray, voxel_length: float, point: np.ndarray) -> np.ndarray:
+    """Index (3,) of the ``mask`` voxel whose centre is nearest ``point`` (3,) [mesh units]; ties: first in C order.
+
+    Searched in cubes of growing half-width r around the point's voxel (4, 8, 16... voxels), not over
+    the whole box (a hand beside the thigh has hundreds of thousands of object voxels): every centre
+    outside the cube is at least r + 0.5 voxels away, so a nearest one found nearer than that is the
+    nearest of all, and the distances are the same expression per voxel as over the whole mask.
+    ``mask`` must have an object voxel.
+    """
+    shape = np.array(mask.shape)
+    inside = (point - lo) / voxel_length
+    centre = np.floor(inside).astype(np.int64)
+    in_grid = bool(np.all((inside >= 0) & (centre < shape)))
+    r = 4
+    while True:
+        low, high = (np.maximum(centre - r, 0), np.minimum(centre + r + 1, shape)) if in_grid else (0 * shape, shape)
+        whole = bool(np.all(low == 0) and np.all(high == shape))
+        found = np.argwhere(mask[low[0] : high[0], low[1] : high[1], low[2] : high[2]]) + low
+        if len(found):
+            distance = np.linalg.norm(lo + (found + 0.5) * voxel_length - point, axis=1)
+            best = int(np.argmin(distance))
+            # Strictly nearer than any centre outside the cube, with a margin for round-off.
+            if whole or distance[best] < (r + 0.5) * voxel_length * (1.0 - 1e-9):
+                return found[best]
+        r *= 2
 
 
 def face_columns(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
