@@ -52,7 +52,7 @@ import numpy as np
 from .limb_tags import LimbJoints, normalize_joint_name
 from .placement import SolidDistance, pull_inside
 from .polyline import arc_lengths, at_arc_length
-from .transforms import align_directions
+from .transforms import align_directions, shortest_arc
 from .types import GeometricSkeleton, LogicSkeleton, Mesh, VoxelGrid
 
 __all__ = [
@@ -597,6 +597,6 @@ def _orient_hand(logic, rest, positions, rotations, hand: int, scale: float) -> 
             rotations[j] = inherited
         elif len(kids) == 1:
             carried = inherited @ (rest[kids[0]] - rest[j])
-            rotations[j] = align_directions(positions[kids[0]] - positions[j], carried) @ inherited
+            rotations[j] = shortest_arc(positions[kids[0]] - positions[j], carried) @ inherited
         else:
             rotations[j] = align_directions(positions[kids] - positions[j], rest[kids] - rest[j])

@@ -6,6 +6,7 @@ the glTF writer); the matrix convention is stated in :mod:`rigwarp.types`.
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -20,6 +21,7 @@ __all__ = [
     "invert",
     "local_from_world",
     "quaternions",
+    "shortest_arc",
     "world_from_local",
 ]
 
@@ -114,3 +116,31 @@ def align_directions(targets: np.ndarray, sources: np.ndarray, weights: np.ndarr
         warnings.simplefilter("ignore", UserWarning)
         rotation, _ = Rotation.align_vectors(t, s, weights=w)
     return rotation.as_matrix()
+
+
+_ANTIPARALLEL = 1e-2
+"""1 + cos below which :func:`shortest_arc` leaves the pair to scipy (beyond ~172 degrees): the closed
+form divides by 1 + cos, so its round-off grows as 1e-16 / (1 + cos)."""
+
+
+def shortest_arc(target: np.ndarray, source: np.ndarray) -> np.ndarray:
+    """The shortest-arc rotation (3, 3) carrying direction ``source`` (3,) onto ``target`` (3,).
+
+    :func:`align_directions`' answer for one pair (identity for a zero-length vector; scipy's pick for
+    nearly opposite directions) within round-off (below 1e-13), in closed form ``I + K + K^2 / (1 + cos)``
+    with ``K`` the cross-product matrix of ``source x target``: for callers that align joint after
+    joint, where scipy's ``align_vectors`` costs about half a millisecond a call.
+    """
+    # Plain floats: on 3-vectors numpy's per-call overhead is most of the cost.
+    tx, ty, tz = (float(v) for v in target)
+    sx, sy, sz = (float(v) for v in source)
+    t_len, s_len = math.sqrt(tx * tx + ty * ty + tz * tz), math.sqrt(sx * sx + sy * sy + sz * sz)
+    if t_len <= 1e-12 or s_len <= 1e-12:
+        return np.eye(3)
+    tx, ty, tz, sx, sy, sz = tx / t_len, ty / t_len, tz / t_len, sx / s_len, sy / s_len, sz / s_len
+    cos = sx * tx + sy * ty + sz * tz
+    if 1.0 + cos < _ANTIPARALLEL:
+        return align_directions(target, source)
+    x, y, z = sy * tz - sz * ty, sz * tx - sx * tz, sx * ty - sy * tx
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + k + (k @ k) / (1.0 + cos)

@@ -114,6 +114,24 @@ def test_box_solid_fills_a_sub_box_like_the_whole_mesh():
     assert grid.occupancy[:, :, :8].all() and not grid.occupancy[:, :, 8:].any()
 
 
+def test_shortest_arc_is_align_directions_for_one_pair():
+    """The hand's orientation walk uses the closed form: scipy's single-pair answer within round-off,
+    through parallel, perpendicular, nearly opposite (scipy's pick) and zero-length pairs."""
+    from rigwarp.transforms import align_directions, shortest_arc
+
+    rng = np.random.default_rng(17)
+    pairs = [(rng.normal(size=3) * rng.uniform(0.01, 10.0), rng.normal(size=3)) for _ in range(200)]
+    pairs += [(a, a + 1e-7 * rng.normal(size=3)) for a, _ in pairs[:50]]  # nearly parallel
+    pairs += [(a, -a + s * rng.normal(size=3)) for (a, _), s in zip(pairs[:60], [0.3, 0.05, 1e-3] * 20, strict=True)]
+    pairs += [(np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])), (np.zeros(3), np.ones(3))]
+    for target, source in pairs:
+        rotation = shortest_arc(target, source)
+        assert np.abs(rotation - align_directions(target, source)).max() < 1e-12
+        assert np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
+    unit = np.array([0.2, -0.5, 0.8]) / np.linalg.norm([0.2, -0.5, 0.8])
+    assert np.allclose(shortest_arc(unit, np.array([0.0, 0.0, 2.0])) @ np.array([0.0, 0.0, 1.0]), unit, atol=1e-12)
+
+
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_shared_character_fingers_inside_and_close(shared_data):
     """Fit the Superhero's own skeleton at rest: every finger joint inside the mesh, the thumbs right, errors small."""
