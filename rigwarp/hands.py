@@ -52,7 +52,7 @@ import numpy as np
 from .limb_tags import LimbJoints, normalize_joint_name
 from .placement import SolidDistance, pull_inside
 from .polyline import arc_lengths, at_arc_length
-from .transforms import align_directions
+from .transforms import align_directions, shortest_arc
 from .types import GeometricSkeleton, LogicSkeleton, Mesh, VoxelGrid
 
 __all__ = [
@@ -155,9 +155,10 @@ def hand_tree(
     axis = end - wrist
     axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
     vertices = mesh.vertices
+    offsets = vertices - wrist
     # The plane lies one wrist radius behind the fitted wrist: the fit may put the wrist a little
     # distal, and a plane through it would cut the thumb's base off the hand.
-    near = (np.linalg.norm(vertices - wrist, axis=1) < reach) & ((vertices - wrist) @ axis > -behind)
+    near = (np.linalg.norm(offsets, axis=1) < reach) & (offsets @ axis > -behind)
     if not near.any():
         return None
     lo = vertices[near].min(axis=0) - 2.0 * voxel_length
@@ -172,8 +173,7 @@ def hand_tree(
     labels, count = ndimage.label(occupancy, structure=np.ones((3, 3, 3)))
     if count == 0:
         return None
-    solid_voxels = np.argwhere(labels > 0)
-    at_end = solid_voxels[np.argmin(np.linalg.norm(lo + (solid_voxels + 0.5) * voxel_length - end, axis=1))]
+    at_end = _nearest_voxel(occupancy, lo, voxel_length, end)  # the labelled voxels are the object voxels
     occupancy = (labels == labels[tuple(at_end)]).astype(np.uint8)
     solid = VoxelGrid(occupancy, lo, voxel_length)
     curve = thin_voxels(solid, device=device)
@@ -189,21 +189,51 @@ def hand_tree(
     )
     if len(tips) == 0:
         return None
-    paths = [set(geometric.path(int(t), wrist_node).tolist()) for t in tips]
-    bases = []
-    for i, tip in enumerate(tips):
-        path = geometric.path(int(tip), wrist_node)
-        others = set().union(*(p for k, p in enumerate(paths) if k != i)) if len(tips) > 1 else {wrist_node}
-        bases.append(int(next(n for n in path if n in others)))
+    # A tip's base is the first node of its path (tip -> wrist node) that another tip's path holds:
+    # every path ends at the wrist node, so one there is always found (a lone tip's base is the wrist node).
+    paths = [geometric.path(int(t), wrist_node) for t in tips]
+    on_paths = np.bincount(np.concatenate(paths), minlength=len(geometric.positions))
+    if len(tips) == 1:
+        on_paths[wrist_node] = 2
+    bases = [int(p[np.argmax(on_paths[p] >= 2)]) for p in paths]
     return HandTree(geometric, wrist_node, tips, np.array(bases, dtype=np.int64))
 
 
+def _nearest_voxel(mask: np.ndarray, lo: np.ndarray, voxel_length: float, point: np.ndarray) -> np.ndarray:
+    """Index (3,) of the ``mask`` voxel whose centre is nearest ``point`` (3,) [mesh units]; ties: first in C order.
+
+    Searched in cubes of growing half-width r around the point's voxel (4, 8, 16... voxels), not over
+    the whole box (a hand beside the thigh has hundreds of thousands of object voxels): every centre
+    outside the cube is at least r + 0.5 voxels away, so a nearest one found nearer than that is the
+    nearest of all, and the distances are the same expression per voxel as over the whole mask.
+    ``mask`` must have an object voxel.
+    """
+    shape = np.array(mask.shape)
+    inside = (point - lo) / voxel_length
+    centre = np.floor(inside).astype(np.int64)
+    in_grid = bool(np.all((inside >= 0) & (centre < shape)))
+    r = 4
+    while True:
+        low, high = (np.maximum(centre - r, 0), np.minimum(centre + r + 1, shape)) if in_grid else (0 * shape, shape)
+        whole = bool(np.all(low == 0) and np.all(high == shape))
+        found = np.argwhere(mask[low[0] : high[0], low[1] : high[1], low[2] : high[2]]) + low
+        if len(found):
+            distance = np.linalg.norm(lo + (found + 0.5) * voxel_length - point, axis=1)
+            best = int(np.argmin(distance))
+            # Strictly nearer than any centre outside the cube, with a margin for round-off.
+            if whole or distance[best] < (r + 0.5) * voxel_length * (1.0 - 1e-9):
+                return found[best]
+        r *= 2
+
+
 def face_columns(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
-    """Each triangle's (x, y) bounds [mesh units]: lows (F, 2) and highs (F, 2), for :func:`box_solid`."""
-    # Three (F, 2) gathers and elementwise min/max: the same values as reducing an (F, 3, 2) gather
+    """Each triangle's bounds [mesh units]: lows (F, 3) and highs (F, 3), for :func:`box_solid`.
+
+    The (x, y) bounds pick the triangles over a box's columns, the lowest z drops those above the box.
+    """
+    # Three (F, 3) gathers and elementwise min/max: the same values as reducing an (F, 3, 3) gather
     # over its middle axis, several times faster on a million triangles.
-    xy = np.ascontiguousarray(mesh.vertices[:, :2])
-    a, b, c = (xy[mesh.faces[:, k]] for k in range(3))
+    a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
     return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
 
 
@@ -234,10 +264,21 @@ def box_solid(
     vertices, faces = mesh.vertices, mesh.faces
     corners_low, corners_high = face_columns(mesh) if face_bounds is None else face_bounds
     # Only triangles over the box's (x, y) columns can cross them (the fill runs along +z).
-    box_faces = faces[np.all((corners_high >= lo[:2]) & (corners_low <= hi[:2]), axis=1)]
+    over = (corners_high[:, 0] >= lo[0]) & (corners_high[:, 1] >= lo[1])
+    over &= (corners_low[:, 0] <= hi[0]) & (corners_low[:, 1] <= hi[1])
+    # Only triangles reaching down into the box can cross its columns' voxels: a crossing above
+    # the box's top voxel is never counted (:func:`rigwarp.kernels.voxelize.scatter_crossings_kernel`);
+    # one voxel of margin over that exact bound keeps the crossings the same under round-off.
+    over &= corners_low[:, 2] <= lo[2] + (shape[2] + 1) * voxel_length
+    box_faces = faces[over]
     device = wp.get_device(device)
-    used, local_faces = np.unique(box_faces, return_inverse=True)
-    local_faces = local_faces.reshape(-1, 3)
+    # The used vertices, ascending, and the faces renumbered onto them (np.unique's answer, by a
+    # mask over the vertices instead of a sort of the corners).
+    taken = np.zeros(len(vertices), dtype=bool)
+    taken[box_faces] = True
+    used = np.flatnonzero(taken)
+    renumber = np.cumsum(taken) - 1
+    local_faces = renumber[box_faces]
     local_vertices = vertices[used]
     wp_vertices = wp.array(local_vertices, dtype=wp.vec3d, device=device)
     wp_faces = wp.array(local_faces.astype(np.int32), dtype=wp.vec3i, device=device)
@@ -280,7 +321,7 @@ def move_limb_ends_inside(
     if face_bounds is None:
         face_bounds = face_columns(mesh)
     for top in tags.joints.values():
-        joints = [j for j in range(top + 1, logic.joint_count) if _below(logic.parents, j, top)]
+        joints = (np.flatnonzero(_subtree(logic.parents, top)[top + 1 :]) + top + 1).tolist()
         if not joints or np.isnan(positions[[top, *joints]]).any():
             continue
         points = positions[[top, *joints]]
@@ -386,8 +427,10 @@ def fit_hands(
 
 def _outward(mesh: Mesh) -> Mesh:
     """``mesh``, or a copy wound the other way where its signed volume is negative (the fill needs outward faces)."""
-    corners = mesh.vertices[mesh.faces] - mesh.vertices.mean(axis=0)
-    volume = float(np.einsum("fi,fi->f", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])).sum())
+    # Per coordinate, (F,) gathers only: no (F, 3, 3) temporaries (only the volume's sign is used).
+    centred = mesh.vertices - mesh.vertices.mean(axis=0)
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (centred[mesh.faces[:, k]].T for k in range(3))
+    volume = float((ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)).sum())
     if volume >= 0:
         return mesh
     return Mesh(
@@ -516,17 +559,27 @@ def _carried_inside(positions, parents, hand, joints, solid: SolidDistance) -> N
             moved = pull_inside(positions[joint], positions[parent], solid)
             shift = moved - positions[joint]
             positions[joint] = moved
+            below = _subtree(parents, joint)
             for k in joints:  # descendants follow
-                if k > joint and _below(parents, k, joint):
+                if k > joint and below[k]:
                     positions[k] += shift
 
 
-def _below(parents: np.ndarray, joint: int, ancestor: int) -> bool:
-    while joint >= 0:
-        if joint == ancestor:
-            return True
-        joint = int(parents[joint])
-    return False
+def _subtree(parents: np.ndarray, top: int) -> np.ndarray:
+    """Which joints are ``top`` or below it, (J,) bool: one pass, parents before children."""
+    below = [False] * len(parents)
+    below[top] = True
+    for j, parent in enumerate(parents[top + 1 :].tolist(), start=top + 1):
+        below[j] = parent >= 0 and below[parent]
+    return np.array(below, dtype=bool)
+
+
+def _children_lists(parents: np.ndarray) -> list[np.ndarray]:
+    """Each joint's children, ascending (:meth:`LogicSkeleton.children` of every joint at once)."""
+    order = np.argsort(parents, kind="stable")
+    counts = np.bincount(parents[parents >= 0], minlength=len(parents))
+    starts = np.concatenate([[0], np.cumsum(counts)]) + int(np.sum(parents < 0))
+    return [order[starts[j] : starts[j + 1]] for j in range(len(parents))]
 
 
 def _orient_hand(logic, rest, positions, rotations, hand: int, scale: float) -> None:
@@ -536,15 +589,14 @@ def _orient_hand(logic, rest, positions, rotations, hand: int, scale: float) -> 
     fitted ones, one with a child its parent's plus the shortest arc, a leaf its parent's.
     """
     parents = logic.parents
-    for j in range(hand, logic.joint_count):
-        if j != hand and not _below(parents, j, hand):
-            continue
-        kids = logic.children(j)
+    children = _children_lists(parents)
+    for j in np.flatnonzero(_subtree(parents, hand)).tolist():
+        kids = children[j]
         inherited = rotations[parents[j]] if parents[j] >= 0 else rotations[j]
         if len(kids) == 0:
             rotations[j] = inherited
         elif len(kids) == 1:
             carried = inherited @ (rest[kids[0]] - rest[j])
-            rotations[j] = align_directions(positions[kids[0]] - positions[j], carried) @ inherited
+            rotations[j] = shortest_arc(positions[kids[0]] - positions[j], carried) @ inherited
         else:
             rotations[j] = align_directions(positions[kids] - positions[j], rest[kids] - rest[j])
