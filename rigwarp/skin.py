@@ -109,6 +109,12 @@ _PRUNE_WEIGHT = 1e-3  # smoothed weights below this share of a vertex's stronges
 # a tenth of _PRUNE_WEIGHT, so the smoothing, which spreads weight, sees the same shares above it.
 _NEGLIGIBLE_WEIGHT = 1e-4
 _SOLVE_COLUMNS = 4  # right-hand sides per SuperLU solve (the smoothing's joints)
+# Above this many vertices the smoothing's factor is ordered by nested dissection (_nested_dissection)
+# instead of SuperLU's minimum degree, whose time blew up on large meshes: on the armadillo subdivided
+# (heat system of the smoothing, 2-core CPU) MMD took 0.18 s / 1.3 s at 14.6K / 58K vertices and
+# over 90 s at 233K, the dissection 0.3 s / 1.5 s and 6 s (order + factor), same solution to 4e-15.
+_DISSECTION_VERTICES = 100_000
+_DISSECTION_LEAF = 64  # vertices per undivided part: 256 gave 18% more fill, half the Python calls
 _POINT_CHUNK = 1 << 16  # vertices per chunk in the Euclidean point-to-segment distances
 # A head is a rigid knob on a stalk where the narrowest section of its chain is at most this share of
 # the thickness (inscribed radius) on both sides of it (CesiumMan's helmet on its neck: 0.3). Measured
@@ -900,6 +906,47 @@ def _heat_system(vertices: np.ndarray, faces: np.ndarray, t: float) -> tuple[sci
     return scipy.sparse.csc_matrix((values, (rows, cols)), shape=(vertex_count, vertex_count)), mass
 
 
+def _nested_dissection(vertices: np.ndarray, system: scipy.sparse.spmatrix) -> np.ndarray:
+    """A fill-reducing elimination order (V,) int64 of ``system`` (V, V), by geometric nested dissection.
+
+    The vertices are split in two at the median of their box's longest axis; the vertices of the
+    lower half with an edge (a nonzero of ``system``) into the upper half form the separator. Both
+    halves are ordered first, the same way, and the separator last, so eliminating one half never
+    fills the other: on a surface mesh of V vertices a separator has O(sqrt V) vertices and the
+    Cholesky factor O(V log V) nonzeros. Parts of at most ``_DISSECTION_LEAF`` vertices keep their order.
+    """
+    vertex_count = len(vertices)
+    adjacency = scipy.sparse.csr_matrix(system)
+    indptr, neighbours = adjacency.indptr, adjacency.indices
+    upper = np.zeros(vertex_count, dtype=bool)
+    pieces: list[np.ndarray] = []
+
+    def dissect(part: np.ndarray) -> None:
+        if len(part) <= _DISSECTION_LEAF:
+            pieces.append(part)
+            return
+        points = vertices[part]
+        key = points[:, int(np.argmax(points.max(axis=0) - points.min(axis=0)))]
+        # A split by rank (linear-time selection, deterministic), so a median shared by many vertices
+        # still halves the part.
+        is_lower = np.zeros(len(part), dtype=bool)
+        is_lower[np.argpartition(key, len(part) // 2)[: len(part) // 2]] = True
+        lower, higher = part[is_lower], part[~is_lower]
+        upper[higher] = True
+        starts, counts = indptr[lower], indptr[lower + 1] - indptr[lower]
+        first = np.cumsum(counts) - counts
+        across = upper[neighbours[np.repeat(starts - first, counts) + np.arange(int(counts.sum()))]]
+        upper[higher] = False
+        separating = np.zeros(len(lower), dtype=bool)
+        separating[np.repeat(np.arange(len(lower)), counts)[across]] = True
+        dissect(lower[~separating])
+        dissect(higher)
+        pieces.append(lower[separating])
+
+    dissect(np.arange(vertex_count))
+    return np.concatenate(pieces)
+
+
 def _smooth_on_surface(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -926,14 +973,26 @@ def _smooth_on_surface(
     dense = np.zeros((vertex_count, len(used)))
     dense[np.nonzero(positive)[0], column[indices[positive]]] = weights[positive]
     system, mass = _heat_system(vertices, faces, 0.5 * width * width)
-    # The system is symmetric positive definite: a symmetric fill-reducing ordering keeps the factor sparse.
-    factor = scipy.sparse.linalg.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
     right = mass[:, None] * dense
+    if vertex_count < _DISSECTION_VERTICES:
+        # The system is symmetric positive definite: a symmetric fill-reducing ordering keeps the factor sparse.
+        order = None
+        factor = scipy.sparse.linalg.splu(system, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+    else:
+        order = _nested_dissection(vertices, system)
+        factor = scipy.sparse.linalg.splu(
+            system[order][:, order], permc_spec="NATURAL", options={"SymmetricMode": True}
+        )
+        right = right[order]
     # SuperLU's solve with many right-hand sides at once runs out of cache: a few columns at a time
     # is 2-3x faster on MakeHuman (32 joints), with the same result.
     smoothed = np.empty_like(right)
     for c in range(0, right.shape[1], _SOLVE_COLUMNS):
-        smoothed[:, c : c + _SOLVE_COLUMNS] = factor.solve(right[:, c : c + _SOLVE_COLUMNS])
+        smoothed[:, c : c + _SOLVE_COLUMNS] = factor.solve(np.ascontiguousarray(right[:, c : c + _SOLVE_COLUMNS]))
+    if order is not None:
+        unpermuted = np.empty_like(smoothed)
+        unpermuted[order] = smoothed
+        smoothed = unpermuted
     # Diffusion reaches every vertex of a connected surface, with exponentially small weights far
     # away; below _PRUNE_WEIGHT a joint moves the vertex by under a thousandth of its own motion, so
     # it is dropped rather than left as a faint pull from across the body (a head vertex on an arm).

@@ -463,6 +463,24 @@ def test_smoothing_blends_the_joint_between_two_bones(chain_case):
     assert blended(smooth) > blended(sharp)
 
 
+def test_nested_dissection_smoothing_matches_minimum_degree(chain_case, monkeypatch):
+    """Give the same smoothed weights with the large-mesh nested-dissection order as with SuperLU's own (MMD)."""
+    import rigwarp.skin as skin
+
+    rig, _, grid = chain_case
+    capsule = capsule_along_z()
+    vertices, faces = trimesh.remesh.subdivide_to_size(capsule.vertices, capsule.faces, 0.1)
+    mesh = as_mesh(vertices, faces)
+    assert len(mesh.vertices) > 8 * skin._DISSECTION_LEAF  # several levels of dissection
+    order = skin._nested_dissection(mesh.vertices, skin._heat_system(mesh.vertices, mesh.faces, 1.0)[0])
+    assert np.array_equal(np.sort(order), np.arange(len(mesh.vertices)))  # a permutation
+    minimum_degree = skin_weights(rig, mesh, grid, smoothing=0.05, device="cpu")
+    monkeypatch.setattr(skin, "_DISSECTION_VERTICES", 0)
+    dissected = skin_weights(rig, mesh, grid, smoothing=0.05, device="cpu")
+    assert np.array_equal(dissected[0], minimum_degree[0])
+    np.testing.assert_allclose(dissected[1], minimum_degree[1], rtol=0, atol=1e-6)
+
+
 def test_rigid_head_core_on_a_knob(device):
     """Bind a ball on a thin stalk wholly to the head joint, beyond a band at the neck."""
     torso = trimesh.creation.box(extents=[4.0, 2.0, 6.0])
