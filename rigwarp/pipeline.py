@@ -45,9 +45,21 @@ __all__ = ["LabelledSkeleton", "RigResult", "extract_labelled", "extract_skeleto
 # taking the first confident labelling raised the share rigged with all five labels right from 80%
 # to 87% with no more confident wrong labels; 0.3% added nothing over 0.4% and costs twice its time.
 # On the broad benchmark (18 characters, 450 cases, seed 1, own skeleton) it turned 43 stops into 30
-# right rigs and 13 wrong ones and lost no right rig: the finer labelling needs a stricter test of
-# contacts before its confidence can be trusted as much as the first grid's.
+# right rigs and 13 wrong ones and lost no right rig; so a finer grid's labelling must clear a
+# stricter bar than the first grid's (:func:`_attempt_threshold`).
 FINER_VOXEL_SHARES = (0.5 / 0.65, 0.4 / 0.65)
+
+
+def _attempt_threshold(threshold: float, attempt: int) -> float:
+    """The confidence a labelling at the ``attempt``-th voxel size (0: the one asked for) must reach.
+
+    Each finer grid tried is one more chance for a wrong labelling to look confident, so the doubt
+    allowed, ``1 - threshold``, is divided by the number of sizes tried so far: 0.8, 0.9, 0.933 at
+    the default. On the broad benchmark (450 cases, own skeleton) this stopped 4 (seed 1) and 2
+    (seed 2) rigs with wrong labels for 4 and 5 right ones: at the third size (0.4% of the model)
+    6 of the 15 labellings that passed 0.8 were wrong.
+    """
+    return 1.0 - (1.0 - float(threshold)) / (attempt + 1)
 
 
 def _as_logic(skeleton: LogicSkeleton | str | os.PathLike, skeleton_up: str | None, mesh: Mesh) -> LogicSkeleton:
@@ -101,7 +113,8 @@ def extract_labelled(
     user picked all five limbs the skeleton is extracted once at the size asked for. Otherwise the
     automatic labels (:func:`rigwarp.auto_limbs.propose_limbs`, the user's partial picks fixed) are
     taken at the first voxel size of ``voxel_size`` then :data:`FINER_VOXEL_SHARES` of it at which
-    every label reaches ``threshold`` (a size whose skeleton has fewer than five ends is passed over;
+    every label reaches ``threshold``, a stricter bar at each finer size (:func:`_attempt_threshold`;
+    a size whose skeleton has fewer than five ends or five separate limbs is passed over;
     one whose grid would not fit the memory or ``max_voxels`` ends the search).
 
     Args:
@@ -162,14 +175,14 @@ def extract_labelled(
         low = min(proposal.confidence.values())
         tried.append((length, len(geometric.end_nodes), low))
         proposals.append(proposal)
-        if proposal.confident(threshold):
+        if proposal.confident(_attempt_threshold(threshold, attempt)):
             return LabelledSkeleton(geometric, dict(proposal.labels), proposal, occupancy, tried)
         if best is None or low > min(best[2].confidence.values()):
-            best = (geometric, occupancy, proposal)
+            best = (geometric, occupancy, proposal, _attempt_threshold(threshold, attempt))
     if best is None:
         check_usable_ends(mesh, first[0], device=device)  # raises with the ends diagnosis
         raise unlabelled  # five ends or more, but no grid separates five limbs
-    geometric, _, proposal = best
+    geometric, _, proposal, best_threshold = best
     if all(not p.looks_human for p in proposals):  # no size shows a human body plan
         error = NotHumanError(not_human_message(min(proposals, key=lambda p: p.body_energy)), proposal)
     else:
@@ -178,7 +191,7 @@ def extract_labelled(
             for length, ends, low in tried
         )
         error = LimbLabelError(
-            low_confidence_message(geometric, proposal, threshold) + f"; voxel edges tried: {sizes}", proposal
+            low_confidence_message(geometric, proposal, best_threshold) + f"; voxel edges tried: {sizes}", proposal
         )
     error.geometric = geometric  # the skeleton the proposal labels, for `rigwarp inspect`
     raise error

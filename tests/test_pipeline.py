@@ -11,7 +11,7 @@ from pxr import Usd, UsdSkel
 from rigwarp.cli import main
 from rigwarp.errors import InputError
 from rigwarp.limb_args import parse_limbs
-from rigwarp.pipeline import extract_skeleton, rig_to_usd
+from rigwarp.pipeline import _attempt_threshold, extract_skeleton, rig_to_usd
 from rigwarp.scenes.mannequin import DEMO_BVH_PATH, build_mannequin, load_demo_limbs
 from rigwarp.skeleton_io import load_skeleton
 
@@ -52,6 +52,12 @@ def test_extract_skeleton_finds_the_five_limbs_of_the_mannequin(mannequin):
     for tag, point in load_demo_limbs().items():
         distance = np.linalg.norm(ends - point, axis=1).min()
         assert distance < 0.03 * mannequin.mesh.extent, tag
+
+
+def test_finer_grids_must_clear_a_stricter_bar():
+    """Each finer voxel size tried shares the allowed doubt: 0.8, 0.9, 0.933 at the default threshold."""
+    assert [round(_attempt_threshold(0.8, k), 4) for k in range(3)] == [0.8, 0.9, 0.9333]
+    assert _attempt_threshold(1.0, 2) == 1.0 and _attempt_threshold(0.0, 1) == 0.5
 
 
 def test_demo_rig_places_joints_near_the_truth(demo_result, mannequin):
