@@ -537,7 +537,9 @@ def _summary_lines(head, rigged, tips, mean: float, p95: float) -> list[str]:
     ]
 
 
-def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, machine: str, quick: bool) -> str:
+def _markdown(
+    rows: Sequence[Row], seed: int, case_count: int, seconds: float, machine: str, quick: bool, csv: Path = RESULTS_CSV
+) -> str:
     classes = {c: len({r.case for r in rows if r.pose_class == c}) for c in POSE_CLASSES}
     default = [r for r in rows if r.placement == "refined"] or list(rows)
     head = [r for r in default if r.picker == "auto" and r.skeleton == "own"]
@@ -561,7 +563,7 @@ def _markdown(rows: Sequence[Row], seed: int, case_count: int, seconds: float, m
         "the head, longest fingertip, toe tip) as point picks; `ends (ORACLE)` = the true end node of each "
         "limb by id, which no user has. Rates are over all cases of a row; errors over the rigged ones, in % "
         "of the standing height, pooled over the major joints. A joint is outside when its voxel and the 26 "
-        "around it are empty. Per-case rows (own skeleton) and every failure: `benchmarks/results/broad_cases.csv`. "
+        f"around it are empty. Per-case rows (own skeleton) and every failure: `benchmarks/results/{csv.name}`. "
         "Overlap of the multi-part characters (Spacesuit, Witch, zombie: meshes with holes) is approximate: "
         "their signed volume is not a volume.",
         "",
@@ -705,9 +707,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_write:
         from benchmarks.report import machine_description, update_section
 
-        text = _markdown(rows, args.seed, case_count, seconds, machine_description(args.device), args.quick)
+        csv = RESULTS_CSV if args.section == "broad" else RESULTS_CSV.with_name(f"{args.section}_cases.csv")
+        text = _markdown(rows, args.seed, case_count, seconds, machine_description(args.device), args.quick, csv)
         update_section(args.section, text)
-        write_csv(rows, RESULTS_CSV if args.section == "broad" else RESULTS_CSV.with_name(f"{args.section}_cases.csv"))
+        write_csv(rows, csv)
         print(text)
     print(f"total {seconds:.0f} s")
     return 0
