@@ -119,7 +119,7 @@ _SAME_LIMB_SHARE = 0.3
 # limb's pair fits its lengths worse than _CONTACT_DOUBT (a sum of squared one-sigma terms: one
 # sigma), the sign that the contact rerouted the limb. A hand resting on the hip or thigh with arms
 # of the right lengths is not doubted: on the broad benchmark (seed 1, 450 cases, finer grids where
-# unsure) that turned 10 right stops into right rigs for 1 more wrong one, where dropping the factor
+# unsure) that turned 10 right stops into right rigs for 2 more wrong ones, where dropping the factor
 # altogether had cost 6 confident wrong labels for 15 right ones.
 _CONTACT_SHARE = 0.0125
 _CONTACT_FACTOR = 0.7
