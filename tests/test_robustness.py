@@ -137,14 +137,16 @@ def test_300k_triangles_run_in_seconds(tmp_path, mannequin):
 
 
 def test_pedestal_statue_stops_with_a_limbs_message(shared_data):
-    """The Dancing Girl on her pedestal either labels five limbs or names the --limbs line to complete."""
+    """The Dancing Girl on her pedestal either labels five limbs or names the --limbs line to complete,
+    on rig's own path (every voxel size it tries: at 0.65% alone her pedestal makes her body plan
+    look not human)."""
+    from rigwarp.pipeline import extract_labelled
+
     mesh = load_mesh(shared_data / "meshes" / "DancingGirl_statue.ply")
     skeleton = extract_skeleton(mesh, device="cpu")
     assert len(skeleton.end_nodes) >= LIMB_COUNT
-    from rigwarp.auto_limbs import auto_limbs
-
     try:
-        labels = auto_limbs(skeleton)
+        labels = extract_labelled(mesh, None, device="cpu").limb_nodes
     except LimbLabelError as exc:
         assert "--limbs head=" in str(exc) and "\n" not in str(exc)
         assert set(exc.proposal.labels) == {"head", "left_hand", "right_hand", "left_foot", "right_foot"}
