@@ -187,8 +187,9 @@ def extract_labelled(
         error = NotHumanError(not_human_message(min(proposals, key=lambda p: p.body_energy)), proposal)
     else:
         sizes = ", ".join(
-            f"{length:.4g} ({ends} ends" + (f", lowest {low:.2f})" if low is not None else ")")
-            for length, ends, low in tried
+            f"{length:.4g} ({ends} ends"
+            + (f", lowest {low:.2f} of {_attempt_threshold(threshold, k):.2f} needed)" if low is not None else ")")
+            for k, (length, ends, low) in enumerate(tried)
         )
         error = LimbLabelError(
             low_confidence_message(geometric, proposal, best_threshold) + f"; voxel edges tried: {sizes}", proposal
