@@ -67,6 +67,7 @@ __all__ = [
     "LimbLabelError",
     "LimbProposal",
     "NotHumanError",
+    "TooFewLimbsError",
     "auto_limbs",
     "format_limbs_line",
     "low_confidence_message",
@@ -115,15 +116,16 @@ _SAME_LIMB_SHARE = 0.3
 # A hand or foot whose end comes closer than this share of the diameter to another part's surface
 # touches it; its confidence is multiplied by _CONTACT_FACTOR where the contact leaves doubt: at
 # another limb's end region (within _CONTACT_END_SHARE of the diameter of a head, hand or foot end),
-# where which end is which is unsure (a hand on the face, clasped hands, crossed feet), or where the
-# limb's pair fits its lengths worse than _CONTACT_DOUBT (a sum of squared one-sigma terms: one
-# sigma), the sign that the contact rerouted the limb. A hand resting on the hip or thigh with arms
+# where which end is which is unsure (a hand on the face, clasped hands, crossed feet), or where one
+# of the pair's length terms (each squared in sigmas) exceeds _CONTACT_DOUBT, one sigma: the sign
+# that the contact rerouted the limb. The end region is the cluster scale (_CLUSTER_SHARE), within
+# which ends count as one limb's end; neither value was tuned. A hand resting on the hip or thigh with arms
 # of the right lengths is not doubted: on the broad benchmark (seed 1, 450 cases, finer grids where
 # unsure) that turned 10 right stops into right rigs for 2 more wrong ones, where dropping the factor
 # altogether had cost 6 confident wrong labels for 15 right ones.
 _CONTACT_SHARE = 0.0125
 _CONTACT_FACTOR = 0.7
-_CONTACT_END_SHARE = 0.1
+_CONTACT_END_SHARE = _CLUSTER_SHARE
 _CONTACT_DOUBT = 1.0
 # Side confidence: 0.5 with no front cue, rising to 1 as the agreed cue strength grows past this.
 _SIDE_STRENGTH_SCALE = 0.08
@@ -206,6 +208,11 @@ class LimbLabelError(SkeletonError):
         self.geometric = geometric
 
 
+class TooFewLimbsError(SkeletonError):
+    """The skeleton has five ends or more, but they form fewer than five separate limbs (fingers of one
+    hand are one limb); a finer grid may part limbs that touch."""
+
+
 class NotHumanError(LimbLabelError):
     """The ends do not form a human body plan (a quadruped, a prop); the message has no ``--limbs`` line."""
 
@@ -241,8 +248,8 @@ def propose_limbs(
     Raises:
         InputError: If ``fixed`` names an unknown tag, a node that is not an end node, a bad point,
             or one end node for two tags.
-        SkeletonError: If the skeleton has fewer than five end nodes, or its ends form fewer than five
-            separate limbs.
+        SkeletonError: If the skeleton has fewer than five end nodes (:class:`TooFewLimbsError`: its
+            ends form fewer than five separate limbs).
     """
     ends = geometric.end_nodes
     fixed_nodes = resolve_limb_nodes(geometric, fixed, partial=True) if fixed else {}
@@ -255,7 +262,7 @@ def propose_limbs(
     clusters = _clusters(tree)
     candidates = _candidates(tree, clusters, fixed_nodes)
     if len(candidates) < len(LIMBS):
-        raise SkeletonError(
+        raise TooFewLimbsError(
             f"the geometric skeleton's {len(ends)} end nodes form only {len(candidates)} separate limb(s) "
             f"(ends whose branches meet within {_CLUSTER_SHARE:.0%} of the body's length are one limb, as "
             "fingers are); a body needs five (head, two hands, two feet). Try a smaller --voxel-size so "
@@ -367,10 +374,10 @@ class _Tree:
             node = int(e)
             while pred[node] >= 0:
                 parent = int(pred[node])
-                if height[parent] > height[node] + dist[node] - dist[parent] + tolerance:
-                    node = parent  # a longer branch joins here: this end's own branch ends at it
-                    break
+                joined = height[parent] > height[node] + dist[node] - dist[parent] + tolerance
                 node = parent
+                if joined:  # a longer branch joins here: this end's own branch ends at it
+                    break
             out[int(e)] = float(dist[e] - dist[node])
         return out
 

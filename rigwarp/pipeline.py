@@ -17,12 +17,13 @@ from .auto_limbs import (
     LimbLabelError,
     LimbProposal,
     NotHumanError,
+    TooFewLimbsError,
     low_confidence_message,
     not_human_message,
     propose_limbs,
 )
 from .diagnose import check_usable_ends
-from .errors import InputError, SkeletonError
+from .errors import InputError
 from .extract import StageCallback, StageStartCallback, StageTimer, as_mesh, extract_skeleton, extract_skeleton_device
 from .fit import LimbPick, fit
 from .gltf import GLTF_SUFFIXES, write_gltf
@@ -129,7 +130,8 @@ def extract_labelled(
         The skeleton, the five limb end nodes and the proposal.
 
     Raises:
-        SkeletonError: If no size gives five ends (with :func:`rigwarp.diagnose.diagnose_ends`' advice).
+        SkeletonError: If no size gives five ends (with :func:`rigwarp.diagnose.diagnose_ends`' advice),
+            or five separate limbs (:class:`rigwarp.auto_limbs.TooFewLimbsError`).
         LimbLabelError: If no size gives confident labels (the most confident proposal, its message
             naming the sizes tried), or the ends do not look like a human body.
         InputError: As for :func:`extract_skeleton` and :func:`rigwarp.limb_picks.resolve_limb_nodes`.
@@ -142,7 +144,7 @@ def extract_labelled(
     lengths = [base] if picked else [base, *(share * base for share in FINER_VOXEL_SHARES)]
     tried: list[tuple[float, int, float | None]] = []
     first = best = None
-    unlabelled: SkeletonError | None = None
+    unlabelled: TooFewLimbsError | None = None
     proposals: list[LimbProposal] = []
     for attempt, length in enumerate(lengths):
         try:
@@ -168,17 +170,18 @@ def extract_labelled(
             return LabelledSkeleton(geometric, nodes, None, occupancy, tried)
         try:
             proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints)
-        except SkeletonError as error:  # fewer than five separate limbs at this size: a finer grid may part them
+        except TooFewLimbsError as error:  # a finer grid may part the limbs that touch here
             unlabelled = unlabelled or error
             tried.append((length, len(geometric.end_nodes), None))
             continue
         low = min(proposal.confidence.values())
         tried.append((length, len(geometric.end_nodes), low))
         proposals.append(proposal)
-        if proposal.confident(_attempt_threshold(threshold, attempt)):
+        bar = _attempt_threshold(threshold, attempt)
+        if proposal.confident(bar):
             return LabelledSkeleton(geometric, dict(proposal.labels), proposal, occupancy, tried)
         if best is None or low > min(best[2].confidence.values()):
-            best = (geometric, occupancy, proposal, _attempt_threshold(threshold, attempt))
+            best = (geometric, occupancy, proposal, bar)
     if best is None:
         check_usable_ends(mesh, first[0], device=device)  # raises with the ends diagnosis
         raise unlabelled  # five ends or more, but no grid separates five limbs
