@@ -18,7 +18,12 @@ How, in the order :func:`propose_limbs` runs it:
    the hip is the tree median of the feet and the head, the chest the higher of the two points where
    the hands' paths join the hip -> head path (an arm resting on the body may be rerouted through the
    contact and join lower, down to the hip; a leg taken for an arm joins at the hip, leaving no spine),
-   and each arm is measured from its own join. An energy (a sum of squared, roughly one-sigma terms)
+   and each arm is measured from its own join. Where the mesh's surface graph is given
+   (:class:`~rigwarp.surface_distance.SurfaceDistance`: :func:`rigwarp.pipeline.extract_labelled`
+   always gives it) and the five ends lie on one connected surface, the chains are instead fitted to
+   the ten surface path lengths between the ends (least squares of a two-hub body: feet from the hip,
+   head and hands from the chest), because a contact that the solid fuses is no shortcut along the
+   skin. An energy (a sum of squared, roughly one-sigma terms)
    adds: chain lengths (spine, head, arms, legs) against the logic skeleton's proportions up to one
    scale; left-right length symmetry of arms (loose) and of legs; legs thicker than arms; a head thicker than
    the hands and feet; candidates left out with a long branch of their own (a tail, a second body);
@@ -59,6 +64,7 @@ from .errors import InputError, SkeletonError
 from .limb_picks import end_listing, resolve_limb_nodes
 from .limb_tags import LIMBS, find_limb_joints
 from .polyline import arc_lengths, at_arc_length, polyline_length
+from .surface_distance import SurfaceDistance
 from .types import GeometricSkeleton, LogicSkeleton
 
 __all__ = [
@@ -228,6 +234,7 @@ def propose_limbs(
     logic: LogicSkeleton | None = None,
     fixed: Mapping[str, int | Sequence[float] | np.ndarray] | None = None,
     limb_joints: Mapping[str, str] | None = None,
+    surface: SurfaceDistance | None = None,
 ) -> LimbProposal:
     """Propose head, hand and foot end nodes of a geometric skeleton (see the module docstring).
 
@@ -241,6 +248,8 @@ def propose_limbs(
         limb_joints: Tag -> joint name overrides for finding the logic skeleton's limbs (as for
             :func:`rigwarp.limb_tags.find_limb_joints`). Where its limbs cannot be found by name,
             human proportions are used.
+        surface: The mesh's surface graph; where given, chain lengths are measured along the surface
+            between the candidate ends (a contact is no shortcut there), else along the tree.
 
     Returns:
         The proposal (all five labels).
@@ -269,7 +278,7 @@ def propose_limbs(
             "touching limbs separate, or give all five with --limbs"
         )
     proportions = _proportions(logic, limb_joints)
-    search = _Search(tree, candidates, proportions, fixed_nodes)
+    search = _Search(tree, candidates, proportions, fixed_nodes, surface)
     return search.proposal()
 
 
@@ -280,11 +289,12 @@ def auto_limbs(
     fixed: Mapping[str, int | Sequence[float] | np.ndarray] | None = None,
     threshold: float = DEFAULT_THRESHOLD,
     limb_joints: Mapping[str, str] | None = None,
+    surface: SurfaceDistance | None = None,
 ) -> dict[str, int]:
     """Limb end nodes proposed by :func:`propose_limbs`, only where every label is confident.
 
     Args:
-        geometric, logic, fixed, limb_joints: As for :func:`propose_limbs`.
+        geometric, logic, fixed, limb_joints, surface: As for :func:`propose_limbs`.
         threshold: Smallest confidence (0..1) accepted for every label.
 
     Returns:
@@ -297,7 +307,7 @@ def auto_limbs(
     """
     if not 0.0 <= float(threshold) <= 1.0:
         raise InputError(f"the limb confidence threshold must be in [0, 1], got {threshold}")
-    proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints)
+    proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints, surface=surface)
     if not proposal.confident(threshold):
         if not proposal.looks_human:
             raise NotHumanError(not_human_message(proposal), proposal, geometric)
@@ -531,13 +541,27 @@ def _proportions(logic: LogicSkeleton | None, limb_joints: Mapping[str, str] | N
 
 
 class _Search:
-    def __init__(self, tree: _Tree, candidates: list[_Candidate], proportions: dict[str, float], fixed: dict[str, int]):
+    def __init__(
+        self,
+        tree: _Tree,
+        candidates: list[_Candidate],
+        proportions: dict[str, float],
+        fixed: dict[str, int],
+        surface: SurfaceDistance | None = None,
+        between: np.ndarray | None = None,
+    ):
         self.tree = tree
         self.cands = candidates
         self.proportions = proportions
         self.fixed = fixed
         self.rep = np.array([c.end for c in candidates], dtype=np.int64)
         self.dist = tree.distances_from(self.rep)  # (K, N)
+        self.surface_graph = surface
+        # (K, K) surface path lengths between the candidates' ends, or None. Each end stands for its
+        # nearest skin vertex, the vertex that says which body part it is in.
+        if between is None and surface is not None:
+            between = surface.between(tree.g.positions[self.rep])
+        self.surface = between
 
     # Enumerate (head, hand pair, foot pair) over candidate indices, honouring fixed tags.
     def _assignments(self) -> np.ndarray:
@@ -600,18 +624,21 @@ class _Search:
             "leg2": pick(f2),
             "spine": spine,
         }
-        kinds = {"head": "head", "arm1": "arm", "arm2": "arm", "leg1": "leg", "leg2": "leg", "spine": "spine"}
-        eps = 0.03 * scale
-        logs = {k: np.log((v + eps) / (self.proportions[kinds[k]] * scale + eps)) for k, v in lengths.items()}
-        # One scale for the body: the mean log ratio of the five limbs (the spine is too unsure to set it).
-        body = np.mean([logs[k] for k in ("head", "arm1", "arm2", "leg1", "leg2")], axis=0)
-        terms = {}
-        for k, v in logs.items():
-            terms[f"length_{k}"] = ((v - body) / _LENGTH_SIGMA[kinds[k]]) ** 2
-        terms["symmetry_arms"] = (np.log((lengths["arm1"] + eps) / (lengths["arm2"] + eps)) / _ARM_SYMMETRY_SIGMA) ** 2
-        terms["symmetry_legs"] = (np.log((lengths["leg1"] + eps) / (lengths["leg2"] + eps)) / _SYMMETRY_SIGMA) ** 2
+        terms = self._length_terms(lengths)
         # Both arms leave the spine at about one place (a tail or a leg taken for a hand leaves at the hip).
         terms["arm_joins"] = (np.abs(joins[0] - joins[1]) / (_JOIN_SPREAD * scale)) ** 2
+        if self.surface is not None:
+            # Along the surface a contact is no shortcut: where the five ends lie on one connected
+            # surface, the chains are measured there (the two-hub fit: both arms leave one chest, so
+            # the join spread says nothing more). On the broad benchmark's labelling at 0.65% (450
+            # cases per seed, own skeleton) all five labels right went 285 -> 325 (seed 1) and
+            # 312 -> 332 (seed 2), confident wrong labels 31 -> 16 and 23 -> 16; keeping the join
+            # term cost 6 right labellings, and a term for the fit's residual changed nothing.
+            surface_lengths, connected = _surface_chains(self.surface, rows)
+            surface_terms = self._length_terms(surface_lengths)
+            surface_terms["arm_joins"] = np.zeros(len(rows))
+            for name, value in surface_terms.items():
+                terms[name] = np.where(connected, value, terms[name])
 
         limb = np.array([c.limb_thickness for c in self.cands])
         tip = np.array([c.tip_thickness for c in self.cands])
@@ -645,6 +672,22 @@ class _Search:
             terms["unexplained"] += np.where(chosen[:, x], 0.0, excess**2)
         return terms, hip, spine
 
+    def _length_terms(self, lengths: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Chain-length and symmetry terms of (R,) chain lengths [mesh units] by chain name."""
+        kinds = {"head": "head", "arm1": "arm", "arm2": "arm", "leg1": "leg", "leg2": "leg", "spine": "spine"}
+        scale = self.tree.diameter
+        eps = 0.03 * scale
+        lengths = {k: np.maximum(v, 0.0) for k, v in lengths.items()}
+        logs = {k: np.log((v + eps) / (self.proportions[kinds[k]] * scale + eps)) for k, v in lengths.items()}
+        # One scale for the body: the mean log ratio of the five limbs (the spine is too unsure to set it).
+        body = np.mean([logs[k] for k in ("head", "arm1", "arm2", "leg1", "leg2")], axis=0)
+        terms = {}
+        for k, v in logs.items():
+            terms[f"length_{k}"] = ((v - body) / _LENGTH_SIGMA[kinds[k]]) ** 2
+        terms["symmetry_arms"] = (np.log((lengths["arm1"] + eps) / (lengths["arm2"] + eps)) / _ARM_SYMMETRY_SIGMA) ** 2
+        terms["symmetry_legs"] = (np.log((lengths["leg1"] + eps) / (lengths["leg2"] + eps)) / _SYMMETRY_SIGMA) ** 2
+        return terms
+
     def proposal(self) -> LimbProposal:
         tree = self.tree
         rows = self._assignments()
@@ -669,7 +712,7 @@ class _Search:
         labels, side_conf = sides.labels()
         head_group = self._head_group(h, (a1, a2, f1, f2), chest)
         if "head" not in self.fixed:
-            labels["head"] = self._crown(head_group, hip)
+            labels["head"] = self._crown(head_group, hip, chest)
 
         fit_factor = float(np.exp(-max(0.0, float(energy[best]) - _FIT_ENERGY_FREE) / _FIT_ENERGY_SCALE))
         confidence, runner_up = self._marginals(rows, prob, labels, side_conf, fit_factor, h, hip, chest, head_group)
@@ -755,7 +798,7 @@ class _Search:
     def _body_energy(self, best_row: np.ndarray) -> float:
         """The body-plan energy terms' sum for one (1, 5) assignment row, with human proportions."""
         # The body-plan energy uses human proportions whatever the skeleton (what is a human does not depend on it).
-        human = _Search(self.tree, self.cands, _proportions(None), self.fixed)
+        human = _Search(self.tree, self.cands, _proportions(None), self.fixed, self.surface_graph, self.surface)
         human_terms, _, _ = human.energy_terms(best_row)
         return sum(float(v[0]) for k, v in human_terms.items() if k.startswith(_BODY_PLAN_TERMS))
 
@@ -788,12 +831,24 @@ class _Search:
                 group.append(x)
         return group
 
-    def _crown(self, group: list[int], hip: int) -> int:
-        """The end of the head's candidates (spurs included) farthest from the hip: the crown, else the face."""
+    def _crown(self, group: list[int], hip: int, chest: int) -> int:
+        """The end of the head's candidates (spurs included) farthest from the hip: the crown, else the face.
+
+        Along the surface no two points of a head are farther apart than half its circumference,
+        about pi/2 head lengths (chest -> head end); an end farther than that from the head's end is
+        a fingertip pressed on the face that the solid fused with it, and is passed over (broad
+        benchmark at 0.65%, seed 1: 2 of 10 confident wrong labellings made right; seed 2 unchanged).
+        """
         positions = self.tree.g.positions
+        head = int(self.cands[group[0]].end)
         ends = [e for x in group for e in self.cands[x].cluster.ends]
-        if self.cands[group[0]].end not in ends:  # a fixed second end of a cluster
-            ends.append(self.cands[group[0]].end)
+        if head not in ends:  # a fixed second end of a cluster
+            ends.append(head)
+        if self.surface_graph is not None and len(ends) > 1:
+            along = self.surface_graph.between(positions[[head, *ends]])[0, 1:]
+            limit = 0.5 * np.pi * float(self.dist[group[0], chest])
+            # On a separate part (eyes, a helmet) the surface cannot tell: such an end stays.
+            ends = [e for e, d in zip(ends, along, strict=True) if e == head or not (np.isfinite(d) and d > limit)]
         reach = np.linalg.norm(positions[ends] - positions[hip], axis=1)
         return int(ends[int(np.argmax(reach))])
 
@@ -831,6 +886,39 @@ class _Search:
         same = shared > _SAME_LIMB_SHARE * np.minimum(to_hub[:, None], to_hub[None, :])
         np.fill_diagonal(same, True)
         return same
+
+
+# The two-hub body: the feet hang from the hip, the head and hands from the chest, hip -> chest the
+# spine. Each of the 10 distances between the five ends (head, hand 1, hand 2, foot 1, foot 2) is a sum
+# of chains (head, arm1, arm2, leg1, leg2, spine): e.g. foot 1 -> hand 2 = leg1 + spine + arm2.
+_END_PAIRS = ((3, 4), (1, 2), (0, 1), (0, 2), (3, 0), (4, 0), (3, 1), (3, 2), (4, 1), (4, 2))
+_CHAINS_OF_PAIR = np.array(
+    [
+        [0, 0, 0, 1, 1, 0],
+        [0, 1, 1, 0, 0, 0],
+        [1, 1, 0, 0, 0, 0],
+        [1, 0, 1, 0, 0, 0],
+        [1, 0, 0, 1, 0, 1],
+        [1, 0, 0, 0, 1, 1],
+        [0, 1, 0, 1, 0, 1],
+        [0, 0, 1, 1, 0, 1],
+        [0, 1, 0, 0, 1, 1],
+        [0, 0, 1, 0, 1, 1],
+    ],
+    dtype=np.float64,
+)
+_CHAIN_FIT = np.linalg.pinv(_CHAINS_OF_PAIR)  # (6, 10) least squares: chain lengths from the distances
+
+
+def _surface_chains(surface: np.ndarray, rows: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Chain lengths [mesh units] of each (head, hand, hand, foot, foot) row fitted to the surface
+    distances between its ends (least squares of the two-hub body), and whether all five lie on one
+    connected surface (R,) bool."""
+    pairs = np.stack([surface[rows[:, i], rows[:, j]] for i, j in _END_PAIRS], axis=1)  # (R, 10)
+    connected = np.isfinite(pairs).all(axis=1)
+    chains = np.where(connected[:, None], pairs, 0.0) @ _CHAIN_FIT.T  # (R, 6)
+    names = ("head", "arm1", "arm2", "leg1", "leg2", "spine")
+    return {name: chains[:, i] for i, name in enumerate(names)}, connected
 
 
 def _pair_ok(pin: dict[str, int], part: str, x: int, y: int) -> bool:

@@ -139,8 +139,9 @@ def fit(
         logic: The skeleton to fit, in its file's units.
         geometric: The mesh's geometric skeleton.
         limbs: End-node id or point [mesh units] for each of :data:`LIMBS`; ``"auto"`` labels them
-            automatically (:func:`rigwarp.auto_limbs.auto_limbs`), and a partial mapping fixes
-            those limbs and labels the rest.
+            automatically (:func:`rigwarp.auto_limbs.auto_limbs`, chain lengths along the tree only:
+            :func:`rigwarp.pipeline.extract_labelled`, which ``rig`` runs, also has the mesh and
+            measures them along its surface), and a partial mapping fixes those limbs and labels the rest.
         limb_joints: Overrides of the logic skeleton's limb joints by name (see
             :func:`rigwarp.limb_tags.find_limb_joints`).
         joint_placement: One of :data:`JOINT_PLACEMENTS`. ``"paper"`` places each joint at its

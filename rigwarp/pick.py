@@ -380,6 +380,7 @@ def _extract(mesh: Mesh, logic, args: argparse.Namespace, voxel_size: float, vox
     from .auto_limbs import propose_limbs
     from .errors import SkeletonError
     from .extract import extract_skeleton
+    from .surface_distance import SurfaceDistance
 
     start = time.perf_counter()
     geometric = extract_skeleton(
@@ -392,7 +393,7 @@ def _extract(mesh: Mesh, logic, args: argparse.Namespace, voxel_size: float, vox
     )
     proposal, problem = None, None
     try:
-        proposal = propose_limbs(geometric, logic=logic)
+        proposal = propose_limbs(geometric, logic=logic, surface=SurfaceDistance(mesh))
     except SkeletonError as exc:  # fewer than five ends: the user can still pick at a finer size
         problem = str(exc)
     return geometric, proposal, problem, time.perf_counter() - start

@@ -33,6 +33,7 @@ from .memory import resolve_voxel_length
 from .retarget import retarget_motion
 from .skeleton_io import load_skeleton, turn_up_axis
 from .skin import SKINNING_METHOD, skin_weights
+from .surface_distance import SurfaceDistance
 from .types import GeometricSkeleton, JointAnimation, LogicSkeleton, Mesh, Rig
 from .usdskel import SKINNING_METHODS, USD_SUFFIXES, write_usd
 from .writing import check_output_path
@@ -146,6 +147,7 @@ def extract_labelled(
     first = best = None
     unlabelled: TooFewLimbsError | None = None
     proposals: list[LimbProposal] = []
+    surface: SurfaceDistance | None = None  # built once, at the first labelling
     for attempt, length in enumerate(lengths):
         try:
             geometric, occupancy = extract_skeleton_device(
@@ -159,9 +161,10 @@ def extract_labelled(
         if len(geometric.end_nodes) < len(LIMBS):
             tried.append((length, len(geometric.end_nodes), None))
             continue
+        surface = surface or SurfaceDistance(mesh)
         if picked:
             nodes = resolve_limb_nodes(geometric, limbs)
-            check = propose_limbs(geometric, logic=logic, fixed=nodes, limb_joints=limb_joints)
+            check = propose_limbs(geometric, logic=logic, fixed=nodes, limb_joints=limb_joints, surface=surface)
             if not check.looks_human:  # the user's choice stands, but say what it rigs
                 warnings.warn(
                     "the picked limbs do not form a human body: " + not_human_message(check).split(": ", 1)[1],
@@ -169,7 +172,7 @@ def extract_labelled(
                 )
             return LabelledSkeleton(geometric, nodes, None, occupancy, tried)
         try:
-            proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints)
+            proposal = propose_limbs(geometric, logic=logic, fixed=fixed, limb_joints=limb_joints, surface=surface)
         except TooFewLimbsError as error:  # a finer grid may part the limbs that touch here
             unlabelled = unlabelled or error
             tried.append((length, len(geometric.end_nodes), None))

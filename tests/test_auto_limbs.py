@@ -323,3 +323,23 @@ def test_fox_is_not_a_human_and_picked_limbs_still_rig_with_a_warning():
     with pytest.warns(UserWarning, match="do not form a human body"):
         fitted = rig(mesh, DEMO_BVH_PATH, limbs=proposal.labels)
     assert fitted.limb_nodes == proposal.labels
+
+
+def test_surface_lengths_label_a_leg_raised_against_the_belly(shared_data):
+    """Measure the chains along the surface where the tree takes a contact's shortcut: MakeHuman's
+    heavy male with a leg raised against the belly is unsure by the tree and right along the skin."""
+    from benchmarks.bench_auto_limbs import end_body_parts
+    from groundtruth.characters import ALL_CHARACTERS
+    from groundtruth.posing import character_logic_skeleton, generate_character_cases
+    from rigwarp.surface_distance import SurfaceDistance
+
+    character = ALL_CHARACTERS["makehuman-male-heavy"](shared_data)
+    (case,) = generate_character_cases(character, {}, poses=["leg_raised"], label="makehuman-male-heavy")
+    case.geometric = extract_skeleton(case.mesh)
+    logic = character_logic_skeleton(character)
+    parts = end_body_parts(character, case.mesh, case.geometric)
+    by_tree = propose_limbs(case.geometric, logic=logic)
+    by_surface = propose_limbs(case.geometric, logic=logic, surface=SurfaceDistance(case.mesh))
+    assert not by_tree.confident()
+    assert by_surface.confident()
+    assert all(parts[by_surface.labels[tag]] == tag for tag in LIMBS)
