@@ -561,7 +561,7 @@ class _Search:
         # nearest skin vertex, the vertex that says which body part it is in.
         if between is None and surface is not None:
             between = surface.between(tree.g.positions[self.rep])
-        self.surface = between
+        self.surface_pairs = between
 
     # Enumerate (head, hand pair, foot pair) over candidate indices, honouring fixed tags.
     def _assignments(self) -> np.ndarray:
@@ -627,15 +627,15 @@ class _Search:
         terms = self._length_terms(lengths)
         # Both arms leave the spine at about one place (a tail or a leg taken for a hand leaves at the hip).
         terms["arm_joins"] = (np.abs(joins[0] - joins[1]) / (_JOIN_SPREAD * scale)) ** 2
-        if self.surface is not None:
+        if self.surface_pairs is not None:
             # Along the surface a contact is no shortcut: where the five ends lie on one connected
             # surface, the chains are measured there (the two-hub fit: both arms leave one chest, so
             # the join spread says nothing more). On the broad benchmark's labelling at 0.65% (450
             # cases per seed, own skeleton) all five labels right went 285 -> 325 (seed 1) and
             # 312 -> 332 (seed 2), confident wrong labels 31 -> 16 and 23 -> 16; keeping the join
             # term cost 6 right labellings, and a term for the fit's residual changed nothing.
-            surface_lengths, connected = _surface_chains(self.surface, rows)
-            surface_terms = self._length_terms(surface_lengths)
+            chains, connected = _surface_chains(self.surface_pairs, rows)
+            surface_terms = self._length_terms(chains)
             surface_terms["arm_joins"] = np.zeros(len(rows))
             for name, value in surface_terms.items():
                 terms[name] = np.where(connected, value, terms[name])
@@ -798,7 +798,7 @@ class _Search:
     def _body_energy(self, best_row: np.ndarray) -> float:
         """The body-plan energy terms' sum for one (1, 5) assignment row, with human proportions."""
         # The body-plan energy uses human proportions whatever the skeleton (what is a human does not depend on it).
-        human = _Search(self.tree, self.cands, _proportions(None), self.fixed, self.surface_graph, self.surface)
+        human = _Search(self.tree, self.cands, _proportions(None), self.fixed, self.surface_graph, self.surface_pairs)
         human_terms, _, _ = human.energy_terms(best_row)
         return sum(float(v[0]) for k, v in human_terms.items() if k.startswith(_BODY_PLAN_TERMS))
 
