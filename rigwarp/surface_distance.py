@@ -21,9 +21,10 @@ from .types import Mesh
 __all__ = ["SurfaceDistance"]
 
 # Above this many welded vertices the graph is built on a cell grid of the surface's own mean vertex
-# spacing, so a million-triangle mesh costs what a ~150K-vertex one does. Only surfaces closer than
-# a cell (~0.3% of a body's height at that count) are merged, far below the voxel size the tree sees.
-_MAX_GRAPH_VERTICES = 150_000
+# spacing, so a million-triangle mesh costs what a ~50K-vertex one does (scipy's Dijkstra takes
+# ~30 ms a source there). Only surfaces closer than a cell (about 0.2% of a body's height, a third
+# of the default voxel) are merged, below what the voxel solid already fuses.
+_MAX_GRAPH_VERTICES = 50_000
 
 
 class SurfaceDistance:
@@ -45,15 +46,18 @@ class SurfaceDistance:
             corners = vertices[faces]
             area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
             cell = float(np.sqrt(area.sum() / _MAX_GRAPH_VERTICES))
-            keys = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
-            _, weld = np.unique(keys, axis=0, return_inverse=True)
+            cells = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
+            span = cells.max(axis=0) + 1
+            _, weld = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2], return_inverse=True)
             weld = weld.reshape(-1)
             count = int(weld.max()) + 1
-        sums = np.zeros((count, 3))
-        np.add.at(sums, weld, vertices)
-        self.positions = sums / np.maximum(np.bincount(weld, minlength=count), 1)[:, None]
-        edges = np.sort(weld[faces][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-        keys = np.unique(edges[edges[:, 0] != edges[:, 1]] @ np.array([count, 1], dtype=np.int64))
+        members = np.maximum(np.bincount(weld, minlength=count), 1)
+        sums = np.stack([np.bincount(weld, vertices[:, k], count) for k in range(3)], axis=1)
+        self.positions = sums / members[:, None]  # a welded vertex's (a cell's) mean position
+        corners = weld[faces]
+        start, end = corners.ravel(), corners[:, [1, 2, 0]].ravel()
+        low, high = np.minimum(start, end), np.maximum(start, end)
+        keys = np.unique((low * count + high)[low != high])  # each undirected edge once
         edges = np.stack([keys // max(count, 1), keys % max(count, 1)], axis=1)
         # Each undirected edge once per direction: a coo matrix sums duplicates, which would double lengths.
         length = np.linalg.norm(self.positions[edges[:, 0]] - self.positions[edges[:, 1]], axis=1)
@@ -62,6 +66,7 @@ class SurfaceDistance:
         cols = np.concatenate([edges[:, 1], edges[:, 0]])
         self.graph = coo_matrix((np.concatenate([length, length]), (rows, cols)), (count, count)).tocsr()
         self._index = cKDTree(self.positions) if count else None
+        self._rows: dict[int, np.ndarray] = {}  # source vertex -> path lengths to every vertex
 
     def between(self, points: np.ndarray) -> np.ndarray:
         """Surface path lengths [mesh units] between every two points, shape (P, P), float64.
@@ -77,6 +82,10 @@ class SurfaceDistance:
         if self._index is None or not len(points):
             return np.full((len(points), len(points)), np.inf)
         _, nearest = self._index.query(points)
-        sources, row = np.unique(nearest, return_inverse=True)
-        dist = dijkstra(self.graph, directed=False, indices=sources)
-        return dist[row.reshape(-1)][:, nearest]
+        # Rows are kept per source vertex: the finer grids that extract_labelled tries put most ends
+        # on the same skin vertices again.
+        missing = np.unique([v for v in nearest.tolist() if v not in self._rows])
+        if len(missing):
+            for v, row in zip(missing.tolist(), dijkstra(self.graph, directed=False, indices=missing), strict=True):
+                self._rows[v] = row
+        return np.stack([self._rows[v][nearest] for v in nearest.tolist()])
