@@ -41,6 +41,7 @@ _WHERE = {
     "retarget_motion": "retarget",
     "load_skeleton": "skeleton_io",
     "skin_weights": "skin",
+    "SurfaceDistance": "surface_distance",
     "thin_voxels": "thin",
     "build_skeleton_tree": "tree",
     "GeometricSkeleton": "types",
@@ -86,6 +87,7 @@ if TYPE_CHECKING:
     from .retarget import retarget_motion
     from .skeleton_io import load_skeleton
     from .skin import skin_weights
+    from .surface_distance import SurfaceDistance
     from .thin import thin_voxels
     from .tree import build_skeleton_tree
     from .types import GeometricSkeleton, JointAnimation, LogicSkeleton, Mesh, Motion, NodeKind, Rig, Segment, VoxelGrid
@@ -111,6 +113,7 @@ __all__ = [
     "RigwarpError",
     "Segment",
     "SkeletonError",
+    "SurfaceDistance",
     "VoxelGrid",
     "assign_root",
     "auto_limbs",

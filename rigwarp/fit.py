@@ -67,6 +67,7 @@ from .placement import (
     shoulder_on_torso,
 )
 from .polyline import arc_lengths, at_arc_length
+from .surface_distance import SurfaceDistance
 from .transforms import align_directions, compose, local_from_world
 from .types import GeometricSkeleton, LogicSkeleton, Mesh, Rig
 
@@ -139,9 +140,9 @@ def fit(
         logic: The skeleton to fit, in its file's units.
         geometric: The mesh's geometric skeleton.
         limbs: End-node id or point [mesh units] for each of :data:`LIMBS`; ``"auto"`` labels them
-            automatically (:func:`rigwarp.auto_limbs.auto_limbs`, chain lengths along the tree only:
-            :func:`rigwarp.pipeline.extract_labelled`, which ``rig`` runs, also has the mesh and
-            measures them along its surface), and a partial mapping fixes those limbs and labels the rest.
+            automatically (:func:`rigwarp.auto_limbs.auto_limbs`; with ``mesh`` the chain lengths
+            are measured along its surface, as ``rig`` does, else along the tree only), and a
+            partial mapping fixes those limbs and labels the rest.
         limb_joints: Overrides of the logic skeleton's limb joints by name (see
             :func:`rigwarp.limb_tags.find_limb_joints`).
         joint_placement: One of :data:`JOINT_PLACEMENTS`. ``"paper"`` places each joint at its
@@ -153,7 +154,8 @@ def fit(
             one voxel of the solid (module docstring, step 4), unless the solid is empty.
         mesh: The mesh ``geometric`` was extracted from [mesh units]; with ``hands``, the fingers are
             refitted on finer local grids and the joints below the head, hands and feet kept inside
-            the mesh (:func:`rigwarp.hands.fit_hands`). None: fingers carried with the hand.
+            the mesh (:func:`rigwarp.hands.fit_hands`); automatic limbs are measured along its
+            surface. None: fingers carried with the hand, limbs measured along the tree.
         hands: Refit the hands where ``mesh`` is given (see :mod:`rigwarp.hands`).
 
     Returns:
@@ -177,8 +179,13 @@ def fit(
             raise InputError(f"limbs must be 'auto' or a mapping of limb picks, got {limbs!r}")
         from .auto_limbs import auto_limbs  # auto_limbs builds on this module
 
+        surface = SurfaceDistance(mesh) if mesh is not None else None
         limbs = auto_limbs(
-            geometric, logic=logic, fixed=None if isinstance(limbs, str) else limbs, limb_joints=limb_joints
+            geometric,
+            logic=logic,
+            fixed=None if isinstance(limbs, str) else limbs,
+            limb_joints=limb_joints,
+            surface=surface,
         )
     limb_nodes = resolve_limb_nodes(geometric, limbs)
     hip, chest = assign_root(geometric, limb_nodes)

@@ -20,6 +20,7 @@ from rigwarp.auto_limbs import (
     propose_limbs,
 )
 from rigwarp.errors import InputError, SkeletonError
+from rigwarp.fit import fit
 from rigwarp.limb_tags import LIMBS
 from rigwarp.pipeline import extract_labelled, extract_skeleton
 from rigwarp.types import Mesh
@@ -343,3 +344,8 @@ def test_surface_lengths_label_a_leg_raised_against_the_belly(shared_data):
     assert not by_tree.confident()
     assert by_surface.confident()
     assert all(parts[by_surface.labels[tag]] == tag for tag in LIMBS)
+    # fit's own automatic labels measure along the surface where it is given the mesh.
+    rig = fit(logic, case.geometric, limbs="auto", mesh=case.mesh, hands=False)
+    assert rig.limb_nodes == by_surface.labels
+    with pytest.raises(LimbLabelError):
+        fit(logic, case.geometric, limbs="auto")
