@@ -374,13 +374,16 @@ class PickSession:
         return self.engine.rig(self.rig_argv(), on_stage=on_stage)
 
 
-def _extract(mesh: Mesh, logic, args: argparse.Namespace, voxel_size: float, voxel_length, on_stage):
+def _extract(mesh: Mesh, logic, args: argparse.Namespace, voxel_size: float, voxel_length, on_stage, surface):
     """The geometric skeleton of ``mesh`` with ``args``' grid options, the automatic proposal for
-    ``logic`` (``None`` with the reason where it cannot be made), and their time [s]."""
+    ``logic`` (``None`` with the reason where it cannot be made), and their time [s].
+
+    ``surface`` is the mesh's :class:`~rigwarp.surface_distance.SurfaceDistance`, kept by the caller
+    across the voxel-size slider's re-extractions (it keeps its path lengths from earlier ones).
+    """
     from .auto_limbs import propose_limbs
     from .errors import SkeletonError
     from .extract import extract_skeleton
-    from .surface_distance import SurfaceDistance
 
     start = time.perf_counter()
     geometric = extract_skeleton(
@@ -393,7 +396,7 @@ def _extract(mesh: Mesh, logic, args: argparse.Namespace, voxel_size: float, vox
     )
     proposal, problem = None, None
     try:
-        proposal = propose_limbs(geometric, logic=logic, surface=SurfaceDistance(mesh))
+        proposal = propose_limbs(geometric, logic=logic, surface=surface)
     except SkeletonError as exc:  # fewer than five ends: the user can still pick at a finer size
         problem = str(exc)
     return geometric, proposal, problem, time.perf_counter() - start
@@ -425,9 +428,13 @@ class _LocalEngine:
 
         self.args, self.mesh = args, mesh
         self.logic = load_skeleton(args.skeleton)
+        self.surface = None
 
     def extract(self, voxel_size: float, voxel_length, *, on_stage=None):
-        return _extract(self.mesh, self.logic, self.args, voxel_size, voxel_length, on_stage)
+        from .surface_distance import SurfaceDistance
+
+        self.surface = self.surface or SurfaceDistance(self.mesh)
+        return _extract(self.mesh, self.logic, self.args, voxel_size, voxel_length, on_stage, self.surface)
 
     def rig(self, argv: list[str], *, on_stage=None):
         return _rig_from_argv(self.mesh, argv, on_stage)
@@ -562,20 +569,23 @@ def _worker_main(conn, parent_end, args: argparse.Namespace, say) -> None:
                 logic = load_skeleton(args.skeleton)
             except RigwarpError as exc:
                 failure = exc
-            mesh = None
+            mesh = surface = None
             while True:
                 request = requests.get()
                 kind = request[0]
                 if kind == "quit":
                     return
                 if kind == "mesh":
-                    mesh = request[1]
+                    mesh, surface = request[1], None
                     continue
                 try:
                     if failure is not None:
                         raise failure
                     if kind == "extract":
-                        reply = ("ok", _extract(mesh, logic, args, request[1], request[2], say.stage))
+                        from .surface_distance import SurfaceDistance
+
+                        surface = surface or SurfaceDistance(mesh)
+                        reply = ("ok", _extract(mesh, logic, args, request[1], request[2], say.stage, surface))
                     else:
                         reply = ("ok", _rig_from_argv(mesh, request[1], say.stage))
                 except RigwarpError as exc:

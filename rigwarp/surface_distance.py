@@ -25,6 +25,7 @@ __all__ = ["SurfaceDistance"]
 # ~30 ms a source there). Only surfaces closer than a cell (about 0.2% of a body's height, a third
 # of the default voxel) are merged, below what the voxel solid already fuses.
 _MAX_GRAPH_VERTICES = 50_000
+_KEPT_ROWS = 256  # Dijkstra rows kept for reuse: at most 256 x 50K x 8 bytes = 100 MB
 
 
 class SurfaceDistance:
@@ -43,8 +44,9 @@ class SurfaceDistance:
         weld = weld_vertices(vertices)
         count = int(weld.max()) + 1 if len(weld) else 0
         if count > _MAX_GRAPH_VERTICES:
-            corners = vertices[faces]
-            area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+            triangles = vertices[faces]
+            edge1, edge2 = triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
+            area = 0.5 * np.linalg.norm(np.cross(edge1, edge2), axis=1)
             cell = float(np.sqrt(area.sum() / _MAX_GRAPH_VERTICES))
             cells = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
             span = cells.max(axis=0) + 1
@@ -85,6 +87,9 @@ class SurfaceDistance:
         # Rows are kept per source vertex: the finer grids that extract_labelled tries put most ends
         # on the same skin vertices again.
         missing = np.unique([v for v in nearest.tolist() if v not in self._rows])
+        if len(missing) + len(self._rows) > _KEPT_ROWS:
+            self._rows.clear()  # bound the memory: a long picking session re-extracts many times
+            missing = np.unique(nearest)
         if len(missing):
             for v, row in zip(missing.tolist(), dijkstra(self.graph, directed=False, indices=missing), strict=True):
                 self._rows[v] = row

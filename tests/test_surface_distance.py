@@ -80,3 +80,15 @@ def test_repeated_points_share_a_source(count):
     box = _mesh(trimesh.creation.box())
     d = SurfaceDistance(box).between(np.tile([[0.5, 0.5, 0.5]], (count, 1)))
     assert np.allclose(d, 0.0)
+
+
+def test_kept_rows_are_bounded_and_results_unchanged(monkeypatch):
+    """Past the kept-row limit the cache starts again; the lengths are the same."""
+    box = _mesh(trimesh.creation.box().subdivide())
+    points = np.array([[0.5, 0.5, 0.5], [-0.5, -0.5, -0.5], [0.5, -0.5, 0.5]])
+    expected = SurfaceDistance(box).between(points)
+    monkeypatch.setattr(surface_distance, "_KEPT_ROWS", 2)
+    bounded = SurfaceDistance(box)
+    bounded.between(points[:2])
+    assert np.allclose(bounded.between(points), expected)
+    assert len(bounded._rows) <= 3
